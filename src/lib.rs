@@ -1,0 +1,24 @@
+//! rotorwatch: vibration condition monitoring for rolling bearings.
+//!
+//! The crate is a library plus the `rotorwatch` binary. Its modules fall in two groups, and
+//! one rule joins them: **core modules never name tokio, axum, iceoryx2, reqwest,
+//! prometheus or rusqlite**. Core code takes slices and returns values or fills buffers that
+//! the caller owns; the caller logs, counts and does the I/O.
+//!
+//! Core (pure, synchronous, deterministic):
+//! - [`bearing`]: geometry to defect frequencies (FTF, BSF, 2xBSF, BPFO, BPFI), the catalogue.
+//! - [`dsp`]: planned FFTs, spectra, analytic signal, squared envelope spectrum, fast
+//!   kurtogram, cepstrum pre-whitening, statistics, peak search, integration, resampling.
+//! - [`diagnosis`]: defect-line indicators against the local floor, and the verdict.
+//! - [`sim`]: the two-rotor / ball-bearing / gear-coupling model, solved by RK4.
+//!
+//! Edge (I/O):
+//! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers.
+//! - [`cli`]: the subcommands of the binary.
+
+pub mod bearing;
+pub mod cli;
+pub mod diagnosis;
+pub mod dsp;
+pub mod ingest;
+pub mod sim;

@@ -1,8 +1,55 @@
-//! The command line of the `rotorwatch` binary.
+//! The command line of the `rotorwatch` binary: one subcommand per job. Raw flags are
+//! parsed first; heavy objects are built only once parsing succeeded. `main` prints the
+//! whole error chain and picks the exit code (0 ok, 1 failure, 2 usage or invalid input).
 
+pub mod analyze;
+pub mod simulate;
+
+use clap::{Parser, Subcommand};
 use std::process::ExitCode;
+
+/// rotorwatch: vibration condition monitoring for rolling bearings.
+#[derive(Debug, Parser)]
+#[command(name = "rotorwatch", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Analyse recordings: statistics, envelope spectrum, defect lines and a verdict.
+    Analyze(analyze::AnalyzeArgs),
+    /// Run the two-rotor / ball-bearing / gear-coupling model and write the sensor signal.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// An error that carries its own exit code (2 for bad input, 1 otherwise).
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct UsageError {
+    /// What the user must change.
+    pub message: String,
+}
 
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
-    ExitCode::SUCCESS
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Analyze(args) => analyze::run(args),
+        Command::Simulate(args) => simulate::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("rotorwatch: error: {err:#}");
+            if err.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
 }

@@ -1,0 +1,324 @@
+//! Cepstrum pre-whitening and the squared envelope spectrum (SES) of a band.
+//!
+//! The whole block is transformed once and whitened, X/|X| (cepstrum pre-whitening: the
+//! real cepstrum set to zero except at quefrency 0). That removes the discrete shaft, gear
+//! and coupling components that would otherwise beat in the envelope and make lines of
+//! their own, and it leaves a stationary signal whose bands the kurtogram and the SES both
+//! read without transforming the block again. The SES of a band: the band's bins shifted
+//! to baseband and inverse-transformed (twice oversampled, so that squaring does not
+//! alias) give the analytic, decimated band signal z; |z|² is cut into Hann segments at
+//! 50 % overlap, each less its mean is transformed, and the power is averaged (Welch).
+//! Averaging K segments gives each SES bin about 2K/1.056 degrees of freedom under noise
+//! (Welch's result for a Hann window at 50 % overlap), which [`crate::diagnosis`] uses to
+//! turn a peak into a probability.
+
+use super::fft::{Direction, FftEngine};
+use super::spectrum::hann;
+use rustfft::num_complex::Complex32;
+
+/// A frequency band, in hertz, with the kurtogram cell it came from.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Band {
+    /// Lower edge, Hz.
+    pub lo_hz: f64,
+    /// Upper edge, Hz.
+    pub hi_hz: f64,
+    /// Kurtogram level (0, 1, 1.6, 2, 2.6 …); 0 is the full band.
+    pub level: f64,
+    /// Spectral kurtosis of the band's envelope (0 for Gaussian noise), if computed.
+    pub kurtosis: f64,
+}
+
+impl Band {
+    /// Bandwidth, Hz.
+    pub fn width_hz(&self) -> f64 {
+        self.hi_hz - self.lo_hz
+    }
+
+    /// Centre frequency, Hz.
+    pub fn centre_hz(&self) -> f64 {
+        0.5 * (self.lo_hz + self.hi_hz)
+    }
+}
+
+/// The largest power of two not above `n` (1 for 0).
+pub fn prev_pow2(n: usize) -> usize {
+    if n == 0 {
+        1
+    } else {
+        1 << (usize::BITS - 1 - n.leading_zeros())
+    }
+}
+
+fn is_smooth(mut n: usize) -> bool {
+    if n == 0 {
+        return false;
+    }
+    for p in [2, 3, 5, 7] {
+        while n % p == 0 {
+            n /= p;
+        }
+    }
+    n == 1
+}
+
+/// The largest 7-smooth number (2^a·3^b·5^c·7^d, a fast FFT length) not above `n`.
+pub fn prev_smooth(n: usize) -> usize {
+    (1..=n.max(1)).rev().find(|&m| is_smooth(m)).unwrap_or(1)
+}
+
+/// The smallest 7-smooth number not below `n`.
+pub fn next_smooth(n: usize) -> usize {
+    (n.max(1)..).find(|&m| is_smooth(m)).unwrap_or(n)
+}
+
+/// The cepstrum-pre-whitened spectrum of a whole block: X/|X| over the longest fast FFT
+/// length that fits in the block (7-smooth; under 1 % shorter than the block for blocks
+/// over 10,000 samples), DC and Nyquist zeroed.
+#[derive(Debug, Clone)]
+pub struct Whitened {
+    /// Sample rate, Hz.
+    pub fs_hz: f64,
+    /// Samples transformed.
+    pub n: usize,
+    /// n/2 + 1 unit-magnitude bins; bin k is at k·fs/n.
+    pub bins: Vec<Complex32>,
+}
+
+impl Whitened {
+    /// Bin spacing, Hz.
+    pub fn df_hz(&self) -> f64 {
+        self.fs_hz / self.n as f64
+    }
+}
+
+/// Whitens a block (see [`Whitened`]). Returns `None` for a block of fewer than 16
+/// samples.
+pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
+    if x.len() < 16 {
+        return None;
+    }
+    let n = prev_smooth(x.len());
+    let x = &x[..n];
+    let mean = (x.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32;
+    let mut buf: Vec<f32> = x.iter().map(|&v| v - mean).collect();
+    let mut bins = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
+    fft.rfft(&mut buf, &mut bins);
+    for c in bins.iter_mut() {
+        let mag = c.norm();
+        *c = if mag > 0.0 {
+            *c / mag
+        } else {
+            Complex32::new(0.0, 0.0)
+        };
+    }
+    bins[0] = Complex32::new(0.0, 0.0);
+    if n % 2 == 0 {
+        let last = bins.len() - 1;
+        bins[last] = Complex32::new(0.0, 0.0);
+    }
+    Some(Whitened { fs_hz, n, bins })
+}
+
+/// The bin range [lo, hi) of a band in a whitened spectrum (never empty, never DC).
+pub fn band_bins(w: &Whitened, band: &Band) -> (usize, usize) {
+    let df = w.df_hz();
+    let m = w.bins.len();
+    let lo = ((band.lo_hz / df).round().max(1.0) as usize).min(m - 1);
+    let hi = ((band.hi_hz / df).round() as usize).clamp(lo + 1, m);
+    (lo, hi)
+}
+
+/// The complex envelope of a band: its bins shifted to baseband and inverse-transformed
+/// over `oversample` times as many points (the next fast length), into `z`. Returns the
+/// envelope's sample rate, Hz.
+pub fn band_envelope(
+    fft: &mut FftEngine,
+    w: &Whitened,
+    band: &Band,
+    oversample: usize,
+    z: &mut Vec<Complex32>,
+) -> f64 {
+    let (lo, hi) = band_bins(w, band);
+    let m = next_smooth((hi - lo) * oversample.max(1)).max(2);
+    z.clear();
+    z.resize(m, Complex32::new(0.0, 0.0));
+    z[..hi - lo].copy_from_slice(&w.bins[lo..hi]);
+    fft.cfft(z, Direction::Inverse);
+    w.fs_hz * m as f64 / w.n as f64
+}
+
+/// A squared envelope spectrum, Welch-averaged over segments of the squared envelope.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EnvelopeSpectrum {
+    /// The demodulation band.
+    pub band: Band,
+    /// Frequency of bin k is k·df_hz.
+    pub df_hz: f64,
+    /// Mean power per bin over the segments, relative to the squared mean of the squared
+    /// envelope (dimensionless: the whitened signal has no unit).
+    pub power: Vec<f32>,
+    /// Segments averaged.
+    pub segments: usize,
+    /// Equivalent degrees of freedom of one bin under noise.
+    pub dof: f64,
+}
+
+impl EnvelopeSpectrum {
+    /// The frequency of bin position `k` (fractional), Hz.
+    pub fn freq_hz(&self, k: f64) -> f64 {
+        k * self.df_hz
+    }
+
+    /// The highest frequency the SES covers, Hz.
+    pub fn max_hz(&self) -> f64 {
+        self.df_hz * (self.power.len().saturating_sub(1)) as f64
+    }
+}
+
+/// Work buffers of [`ses`], kept between calls.
+#[derive(Debug, Default)]
+pub struct SesScratch {
+    z: Vec<Complex32>,
+    e: Vec<f32>,
+    seg: Vec<f32>,
+    spec: Vec<Complex32>,
+    win: Vec<f32>,
+}
+
+/// The squared envelope spectrum of `band` of the whitened block `w`, with a bin spacing
+/// of about `df_hz` (the nearest power-of-two segment of the envelope; never coarser than
+/// the block allows), Hann segments at 50 % overlap.
+pub fn ses(
+    fft: &mut FftEngine,
+    w: &Whitened,
+    band: Band,
+    df_hz: f64,
+    sc: &mut SesScratch,
+) -> EnvelopeSpectrum {
+    let rate = band_envelope(fft, w, &band, 2, &mut sc.z);
+    let m = sc.z.len();
+    sc.e.clear();
+    sc.e.extend(sc.z.iter().map(|c| c.norm_sqr()));
+    let want = (rate / df_hz.max(1e-9)).round().max(4.0) as usize;
+    let seg_len = want.next_power_of_two().min(prev_pow2(m)).max(4);
+    let hop = seg_len / 2;
+    let segments = (m - seg_len) / hop + 1;
+    if sc.win.len() != seg_len {
+        sc.win = hann(seg_len);
+    }
+    sc.seg.resize(seg_len, 0.0);
+    sc.spec.resize(seg_len / 2 + 1, Complex32::new(0.0, 0.0));
+    let mut power = vec![0.0f64; seg_len / 2 + 1];
+    let total_mean = sc.e.iter().map(|&v| f64::from(v)).sum::<f64>() / m as f64;
+    for s in 0..segments {
+        let part = &sc.e[s * hop..s * hop + seg_len];
+        let mean = (part.iter().map(|&v| f64::from(v)).sum::<f64>() / seg_len as f64) as f32;
+        for ((d, &v), &wv) in sc.seg.iter_mut().zip(part).zip(&sc.win) {
+            *d = (v - mean) * wv;
+        }
+        fft.rfft(&mut sc.seg, &mut sc.spec);
+        for (p, c) in power.iter_mut().zip(&sc.spec) {
+            *p += f64::from(c.norm_sqr());
+        }
+    }
+    let win_power: f64 = sc.win.iter().map(|&v| f64::from(v).powi(2)).sum();
+    let norm = 1.0 / (segments as f64 * win_power * total_mean * total_mean).max(f64::MIN_POSITIVE);
+    let k = segments as f64;
+    EnvelopeSpectrum {
+        band,
+        df_hz: rate / seg_len as f64,
+        power: power.iter().map(|&p| (p * norm) as f32).collect(),
+        segments,
+        dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::test_util::{Lcg, impulse_train};
+
+    #[test]
+    fn ses_of_an_impulse_train_shows_the_repetition_frequency() {
+        let mut fft = FftEngine::new();
+        let fs = 12_000.0;
+        let x = impulse_train(fs, 120_000, 97.0, 3_000.0, 0.03, 0.3, 1);
+        let w = whiten(&mut fft, fs, &x).unwrap();
+        let band = Band {
+            lo_hz: 2_000.0,
+            hi_hz: 4_000.0,
+            level: 2.0,
+            kurtosis: 0.0,
+        };
+        let mut sc = SesScratch::default();
+        let e = ses(&mut fft, &w, band, 0.75, &mut sc);
+        assert!(
+            e.df_hz < 1.0 && e.segments >= 8,
+            "df {} K {}",
+            e.df_hz,
+            e.segments
+        );
+        let mut scratch = Vec::new();
+        for h in 1..=3 {
+            let k0 = (97.0 * h as f64 / e.df_hz).round() as usize;
+            let peak = e.power[k0 - 3..=k0 + 3]
+                .iter()
+                .cloned()
+                .fold(0.0f32, f32::max);
+            let floor = crate::dsp::peaks::median(&e.power[k0 + 10..k0 + 60], &mut scratch);
+            assert!(
+                peak > 30.0 * floor,
+                "harmonic {h}: peak {peak} floor {floor}"
+            );
+        }
+    }
+
+    #[test]
+    fn whitened_bins_have_unit_magnitude_and_smooth_length() {
+        let mut fft = FftEngine::new();
+        let x = impulse_train(10_000.0, 121_265, 50.0, 2_000.0, 0.05, 0.1, 4);
+        let w = whiten(&mut fft, 10_000.0, &x).unwrap();
+        assert!(
+            w.n <= x.len() && w.n as f64 > 0.99 * x.len() as f64,
+            "{}",
+            w.n
+        );
+        assert!(is_smooth(w.n));
+        for c in &w.bins[1..w.bins.len() - 1] {
+            assert!((c.norm() - 1.0).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn ses_floor_of_noise_is_flat_and_chi_square_like() {
+        let mut fft = FftEngine::new();
+        let mut rng = Lcg::new(21);
+        let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
+        let w = whiten(&mut fft, 12_000.0, &x).unwrap();
+        let band = Band {
+            lo_hz: 0.0,
+            hi_hz: 6_000.0,
+            level: 0.0,
+            kurtosis: 0.0,
+        };
+        let e = ses(&mut fft, &w, band, 1.0, &mut SesScratch::default());
+        // Mean over [10, 1000] Hz near the mean of the whole (no line, no slope), and the
+        // spread matches the degrees of freedom: var/mean² = 2/dof.
+        let lo = (10.0 / e.df_hz) as usize;
+        let hi = (1000.0 / e.df_hz) as usize;
+        let v = &e.power[lo..hi];
+        let mean = v.iter().map(|&p| f64::from(p)).sum::<f64>() / v.len() as f64;
+        let var = v
+            .iter()
+            .map(|&p| (f64::from(p) - mean).powi(2))
+            .sum::<f64>()
+            / v.len() as f64;
+        let ratio = var / (mean * mean);
+        let want = 2.0 / e.dof;
+        assert!(
+            (ratio / want - 1.0).abs() < 0.35,
+            "var/mean² {ratio} vs 2/dof {want}"
+        );
+    }
+}

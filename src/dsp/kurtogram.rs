@@ -1,0 +1,177 @@
+//! The fast kurtogram (Antoni, "Fast computation of the kurtogram for the detection of
+//! transient faults", MSSP 21 (2007) 108–124): the spectral kurtosis of the envelope in
+//! every band of the 1/3-binary tree — levels 0, 1, 1.6, 2, 2.6, … with 2^k and 3·2^(k−1)
+//! bands — and the band where it is largest.
+//!
+//! Antoni computes the tree with a cascade of quasi-analytic filters. Here each band is
+//! taken from the whitened spectrum of [`super::envelope::whiten`] (the same spectrum the
+//! SES uses, so the block is transformed once): the band's bins, inverse-transformed, are
+//! its complex envelope z, and SK = ⟨|z|⁴⟩/⟨|z|²⟩² − 2.
+//! SK is 0 for Gaussian noise and grows with impulsiveness. The caller bounds the tree by
+//! the narrowest band that can still show a defect family with its sidebands.
+
+use super::envelope::{Band, Whitened, band_envelope};
+use super::fft::FftEngine;
+use rustfft::num_complex::Complex32;
+
+/// One cell of the kurtogram.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct KurtogramCell {
+    /// The band, with its level and spectral kurtosis.
+    pub band: Band,
+    /// Index of the band within its level, from 0 at DC.
+    pub index: usize,
+}
+
+/// Every cell computed, level by level.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Kurtogram {
+    /// The cells, in order of level then frequency.
+    pub cells: Vec<KurtogramCell>,
+}
+
+impl Kurtogram {
+    /// The cell of largest spectral kurtosis (the full band when nothing was computed).
+    pub fn best(&self) -> Option<&KurtogramCell> {
+        self.cells
+            .iter()
+            .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
+    }
+
+    /// The best cell whose band differs from `other` by more than half its width in
+    /// centre: a second opinion in another part of the spectrum.
+    pub fn best_elsewhere(&self, other: &Band) -> Option<&KurtogramCell> {
+        self.cells
+            .iter()
+            .filter(|c| {
+                let overlap = c.band.hi_hz.min(other.hi_hz) - c.band.lo_hz.max(other.lo_hz);
+                overlap <= 0.0
+            })
+            .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
+    }
+}
+
+/// The levels of the 1/3-binary tree whose bands are at least `min_width_hz` wide, each
+/// as (level, number of bands).
+pub fn levels(fs_hz: f64, min_width_hz: f64, max_level: u32) -> Vec<(f64, usize)> {
+    let nyq = fs_hz / 2.0;
+    let mut out = vec![(0.0, 1usize)];
+    for k in 1..=max_level {
+        let nb = 1usize << k;
+        if nyq / nb as f64 >= min_width_hz {
+            out.push((f64::from(k), nb));
+        } else {
+            break;
+        }
+        let nb3 = 3 * (1usize << (k - 1));
+        if nyq / nb3 as f64 >= min_width_hz {
+            // Antoni's level k + log2(3) − 1 ≈ k.6
+            out.push((f64::from(k) + 3f64.log2() - 1.0, nb3));
+        }
+    }
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// Computes the kurtogram of the whitened segments `w` over the given levels.
+pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> Kurtogram {
+    let nyq = w.fs_hz / 2.0;
+    let mut cells = Vec::new();
+    let mut z: Vec<Complex32> = Vec::new();
+    for &(level, nb) in levels {
+        let width = nyq / nb as f64;
+        for index in 0..nb {
+            let band = Band {
+                lo_hz: index as f64 * width,
+                hi_hz: (index + 1) as f64 * width,
+                level,
+                kurtosis: 0.0,
+            };
+            band_envelope(fft, w, &band, 1, &mut z);
+            let (mut s2, mut s4) = (0.0f64, 0.0f64);
+            for c in &z {
+                let p = f64::from(c.norm_sqr());
+                s2 += p;
+                s4 += p * p;
+            }
+            let n = z.len();
+            let sk = if s2 > 0.0 {
+                n as f64 * s4 / (s2 * s2) - 2.0
+            } else {
+                0.0
+            };
+            cells.push(KurtogramCell {
+                band: Band {
+                    kurtosis: sk,
+                    ..band
+                },
+                index,
+            });
+        }
+    }
+    Kurtogram { cells }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::envelope::whiten;
+    use crate::dsp::test_util::impulse_train;
+
+    #[test]
+    fn levels_of_the_tree() {
+        let l = levels(12_000.0, 500.0, 8);
+        let names: Vec<String> = l.iter().map(|(k, n)| format!("{k:.1}:{n}")).collect();
+        // 6000/12 = 500 Hz is the narrowest admitted.
+        assert_eq!(
+            names,
+            [
+                "0.0:1", "1.0:2", "1.6:3", "2.0:4", "2.6:6", "3.0:8", "3.6:12"
+            ]
+        );
+    }
+
+    #[test]
+    fn kurtogram_finds_the_resonance_band() {
+        let mut fft = FftEngine::new();
+        let fs = 12_000.0;
+        for (res, seed) in [(1_500.0, 1u64), (3_300.0, 2), (4_800.0, 3)] {
+            let mut x = impulse_train(fs, 60_000, 107.0, res, 0.02, 0.5, seed);
+            // A strong discrete component elsewhere, which whitening must neutralise.
+            for (i, v) in x.iter_mut().enumerate() {
+                *v += 3.0 * (std::f64::consts::TAU * 360.0 * i as f64 / fs).sin() as f32;
+            }
+            let w = whiten(&mut fft, fs, &x).unwrap();
+            let k = kurtogram(&mut fft, &w, &levels(fs, 300.0, 6));
+            let best = k.best().unwrap().band;
+            assert!(
+                best.lo_hz <= res && res <= best.hi_hz,
+                "resonance {res} Hz, best band {:.0}-{:.0} Hz (SK {:.2})",
+                best.lo_hz,
+                best.hi_hz,
+                best.kurtosis
+            );
+            let full = k.cells[0].band;
+            assert_eq!(full.level, 0.0);
+            assert!(
+                best.kurtosis > 2.0 * full.kurtosis.max(0.05),
+                "SK {} vs full band {}",
+                best.kurtosis,
+                full.kurtosis
+            );
+            assert!(best.level > 0.0, "a narrow band must beat the full band");
+        }
+    }
+
+    #[test]
+    fn gaussian_noise_has_small_spectral_kurtosis() {
+        let mut fft = FftEngine::new();
+        let mut rng = crate::dsp::test_util::Lcg::new(9);
+        let x: Vec<f32> = (0..65536).map(|_| rng.normal() as f32).collect();
+        let w = whiten(&mut fft, 12_000.0, &x).unwrap();
+        let k = kurtogram(&mut fft, &w, &levels(12_000.0, 300.0, 6));
+        for c in &k.cells {
+            assert!(c.band.kurtosis.abs() < 0.3, "{:?}", c);
+        }
+    }
+}

@@ -1,0 +1,124 @@
+//! Peak search in spectra: the largest bin of a range with parabolic interpolation of its
+//! frequency and height, local maxima, and medians for noise floors.
+
+/// A spectral peak: interpolated position in bins and its height.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Peak {
+    /// Bin index of the local maximum.
+    pub bin: usize,
+    /// Interpolated position, in bins (fractional).
+    pub position: f64,
+    /// Interpolated height, in the spectrum's unit.
+    pub height: f64,
+}
+
+/// Parabolic interpolation through bins k−1, k, k+1 (exact for a parabola; for a
+/// Hann-windowed sinusoid the position error is below 0.1 bin).
+pub fn interpolate(y: &[f32], k: usize) -> Peak {
+    if k == 0 || k + 1 >= y.len() {
+        return Peak {
+            bin: k,
+            position: k as f64,
+            height: f64::from(y.get(k).copied().unwrap_or(0.0)),
+        };
+    }
+    let (a, b, c) = (f64::from(y[k - 1]), f64::from(y[k]), f64::from(y[k + 1]));
+    let denom = a - 2.0 * b + c;
+    let p = if denom.abs() > f64::EPSILON {
+        (0.5 * (a - c) / denom).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Peak {
+        bin: k,
+        position: k as f64 + p,
+        height: b - 0.25 * (a - c) * p,
+    }
+}
+
+/// The largest value in `y[lo..=hi]` (clamped to the slice), interpolated.
+pub fn max_in_range(y: &[f32], lo: usize, hi: usize) -> Option<Peak> {
+    if y.is_empty() {
+        return None;
+    }
+    let hi = hi.min(y.len() - 1);
+    if lo > hi {
+        return None;
+    }
+    let mut best = lo;
+    for k in lo..=hi {
+        if y[k] > y[best] {
+            best = k;
+        }
+    }
+    Some(interpolate(y, best))
+}
+
+/// Local maxima of `y` (strictly above both neighbours) that are at least `min_ratio`
+/// times the median of `y` within ±`floor_bins`, largest first, at most `max_count`.
+pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usize) -> Vec<Peak> {
+    let mut scratch = Vec::new();
+    let mut out: Vec<Peak> = Vec::new();
+    for k in 1..y.len().saturating_sub(1) {
+        if y[k] > y[k - 1] && y[k] >= y[k + 1] {
+            let lo = k.saturating_sub(floor_bins);
+            let hi = (k + floor_bins).min(y.len() - 1);
+            let floor = median(&y[lo..=hi], &mut scratch);
+            if f64::from(y[k]) >= min_ratio * f64::from(floor) {
+                out.push(interpolate(y, k));
+            }
+        }
+    }
+    out.sort_by(|a, b| b.height.total_cmp(&a.height));
+    out.truncate(max_count);
+    out
+}
+
+/// Median of `y` (upper median for an even count), using `scratch` to avoid allocating
+/// on every call. 0 for an empty slice.
+pub fn median(y: &[f32], scratch: &mut Vec<f32>) -> f32 {
+    if y.is_empty() {
+        return 0.0;
+    }
+    scratch.clear();
+    scratch.extend_from_slice(y);
+    let mid = scratch.len() / 2;
+    let (_, m, _) = scratch.select_nth_unstable_by(mid, f32::total_cmp);
+    *m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::fft::FftEngine;
+    use crate::dsp::spectrum::amplitude_spectrum;
+
+    #[test]
+    fn interpolation_recovers_an_off_bin_sine() {
+        let mut fft = FftEngine::new();
+        let (n, fs) = (2048usize, 2048.0);
+        for f0 in [100.25, 100.5, 333.8] {
+            let x: Vec<f32> = (0..n)
+                .map(|i| (std::f64::consts::TAU * f0 * i as f64 / fs).sin() as f32)
+                .collect();
+            let a = amplitude_spectrum(&mut fft, &x);
+            let p = max_in_range(&a, 10, 1000).unwrap();
+            assert!((p.position - f0).abs() < 0.1, "{f0}: {}", p.position);
+            // Hann scalloping is at most 1.42 dB; interpolation recovers most of it.
+            assert!(p.height > 0.88 && p.height < 1.02, "{}", p.height);
+        }
+    }
+
+    #[test]
+    fn median_and_maxima() {
+        let mut s = Vec::new();
+        assert_eq!(median(&[5.0, 1.0, 3.0], &mut s), 3.0);
+        let mut y = vec![1.0f32; 100];
+        y[40] = 10.0;
+        y[70] = 5.0;
+        let m = local_maxima(&y, 3.0, 10, 5);
+        assert_eq!(m.len(), 2);
+        assert_eq!(m[0].bin, 40);
+        assert_eq!(m[1].bin, 70);
+    }
+}

@@ -232,7 +232,9 @@ pub enum CatalogueError {
         source: GeometryError,
     },
     /// A unit other than `mm`, `m` or `in`.
-    #[error("bearing catalogue: bearings.{name}.unit: unknown unit {unit:?} (use \"mm\", \"m\" or \"in\")")]
+    #[error(
+        "bearing catalogue: bearings.{name}.unit: unknown unit {unit:?} (use \"mm\", \"m\" or \"in\")"
+    )]
     Unit {
         /// Entry name.
         name: String,
@@ -296,10 +298,7 @@ impl Catalogue {
                 "m" => 1.0,
                 "in" => 0.0254,
                 _ => {
-                    return Err(CatalogueError::Unit {
-                        name,
-                        unit: b.unit,
-                    });
+                    return Err(CatalogueError::Unit { name, unit: b.unit });
                 }
             };
             let g = BearingGeometry {

@@ -1,1 +1,190 @@
-//! placeholder
+//! The rotor simulator: the two-rotor / ball-bearing / gear-coupling model of Lu Xin,
+//! Zhang Junhong et al. (the paper's eq. 9, with the resolutions of DESIGN.md section 6),
+//! fault injection (ball, inner race, outer race), a static solve, fixed-step RK4 and the
+//! sensor output.
+//!
+//! Core module: pure and synchronous. It depends on serde, toml (it parses the text it is
+//! given; the caller reads files), thiserror and realfft/rustfft, and does no I/O.
+//!
+//! - [`params`]: the TOML schema and validation that reports every problem at once.
+//! - [`model`]: forces and accelerations of the 18 degrees of freedom.
+//! - [`solver`]: static equilibrium, natural frequencies, the RK4 integrator.
+//! - [`output`]: anti-alias resampling and the sensor model.
+//! - [`spectrum`]: small spectral helpers for summaries and tests.
+//! - [`summary`]: the figures a run reports (static loads, frequencies, named lines).
+//!
+//! [`run`] chains them: validate, solve the static problem, check the step against the
+//! linearised top mode, integrate the transient, record, resample.
+
+pub mod model;
+pub mod output;
+pub mod params;
+pub mod solver;
+pub mod spectrum;
+pub mod summary;
+
+pub use model::{Model, N_DOF};
+pub use params::{ChannelSpec, DefectKind, Direction, Node, Params, ParamsError, Quantity};
+pub use solver::{Integrator, SolveError, StaticSolution};
+
+use params::{Problem, Problems};
+
+/// Why a simulation did not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The parameters are invalid (every problem listed).
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    /// The static problem has no solution the solver could find.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+}
+
+/// The model at its static point, ready to integrate: everything known before the run.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The parameters.
+    pub params: Params,
+    /// The model built from them.
+    pub model: Model,
+    /// Static equilibrium under gravity.
+    pub static_solution: StaticSolution,
+    /// Undamped natural frequencies of the model linearised at the static point, Hz.
+    pub natural_hz: Vec<f64>,
+}
+
+/// Builds the model, solves the static problem and checks the step against the top
+/// linearised mode.
+///
+/// # Errors
+/// [`SimError::Solve`] if Newton fails; [`SimError::Params`] naming `sim.dt` if the step is
+/// too large for RK4 at the linearised top frequency.
+pub fn prepare(params: &Params) -> Result<Prepared, SimError> {
+    let model = Model::new(params);
+    let static_solution = solver::static_equilibrium(&model, params)?;
+    let natural_hz = solver::natural_frequencies_hz(&model, &static_solution.q);
+    if let Err(message) = solver::check_step(&natural_hz, params.dt) {
+        return Err(ParamsError::Invalid(Problems(vec![Problem {
+            path: "sim.dt".into(),
+            message,
+        }]))
+        .into());
+    }
+    Ok(Prepared {
+        params: params.clone(),
+        model,
+        static_solution,
+        natural_hz,
+    })
+}
+
+/// One recorded, resampled signal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signal {
+    /// What it is.
+    pub spec: ChannelSpec,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Samples in SI units (m, m/s, m/s²).
+    pub samples: Vec<f64>,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// Parameters, model, static point, natural frequencies.
+    pub prepared: Prepared,
+    /// One signal per requested channel, at the output rate, clean (no sensor model).
+    pub signals: Vec<Signal>,
+    /// RK4 steps taken.
+    pub steps: u64,
+    /// Time of the first output sample (the discarded transient), s.
+    pub record_start_s: f64,
+}
+
+/// Steps between progress reports.
+pub const PROGRESS_EVERY: u64 = 1 << 14;
+
+/// Runs the protocol: static point, RK4 through the transient (`params.transient_periods`
+/// shaft periods), then `params.record_seconds` recorded for each of `channels` and
+/// resampled to `params.output_rate_hz`. `progress(done, total)` is called every
+/// [`PROGRESS_EVERY`] steps.
+///
+/// # Errors
+/// As [`prepare`].
+pub fn run(
+    params: &Params,
+    channels: &[ChannelSpec],
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<Run, SimError> {
+    let prepared = prepare(params)?;
+    Ok(integrate(prepared, channels, progress))
+}
+
+/// Integrates a prepared model (see [`run`]).
+pub fn integrate(
+    prepared: Prepared,
+    channels: &[ChannelSpec],
+    progress: &mut dyn FnMut(u64, u64),
+) -> Run {
+    let p = &prepared.params;
+    let dt = p.dt;
+    let resampler = output::Resampler::new(1.0 / dt, p.output_rate_hz);
+    let pad = resampler.half_len() as u64 + 2;
+    let t0 = p.transient_seconds();
+    let n_out = (p.record_seconds * p.output_rate_hz).round() as usize;
+    let first_step = ((t0 / dt).round() as u64).saturating_sub(pad);
+    let last_step = ((t0 + p.record_seconds) / dt).ceil() as u64 + pad;
+    let total = last_step + 1;
+
+    let mut it = Integrator::new(
+        &prepared.model,
+        dt,
+        prepared.static_solution.q,
+        [0.0; N_DOF],
+    );
+    while it.steps() < first_step {
+        it.step();
+        if it.steps().is_multiple_of(PROGRESS_EVERY) {
+            progress(it.steps(), total);
+        }
+    }
+    let n_rec = (total - first_step) as usize;
+    let mut full: Vec<Vec<f64>> = channels.iter().map(|_| Vec::with_capacity(n_rec)).collect();
+    while it.steps() < total {
+        for (c, buf) in channels.iter().zip(full.iter_mut()) {
+            match c.quantity {
+                Quantity::Displacement => buf.push(it.q[c.dof()]),
+                Quantity::Velocity => buf.push(it.v[c.dof()]),
+                Quantity::Acceleration => {}
+            }
+        }
+        it.step();
+        for (c, buf) in channels.iter().zip(full.iter_mut()) {
+            if c.quantity == Quantity::Acceleration {
+                buf.push(it.a[c.dof()]);
+            }
+        }
+        if it.steps().is_multiple_of(PROGRESS_EVERY) {
+            progress(it.steps(), total);
+        }
+    }
+    progress(total, total);
+    let start = t0 / dt - first_step as f64;
+    let signals = channels
+        .iter()
+        .zip(full)
+        .map(|(spec, x)| Signal {
+            spec: *spec,
+            rate_hz: p.output_rate_hz,
+            samples: resampler.process(&x, start, n_out),
+        })
+        .collect();
+    let steps = it.steps();
+    Run {
+        prepared,
+        signals,
+        steps,
+        record_start_s: t0,
+    }
+}

@@ -1,0 +1,364 @@
+//! The paper's findings (Lu Xin, Zhang Junhong et al., figs. 4–5 and section 2.4; DESIGN.md
+//! section 6) as tests of `rotorwatch::sim`, on the shipped parameters at 600 and
+//! 1000 r/min.
+//!
+//! Run time: the paper discards 500 shaft periods; these tests start from the static
+//! equilibrium and discard [`TRANSIENT_PERIODS`] periods instead (the slowest linearised
+//! mode, 132 Hz with a few % damping, has decayed by then — the periodicity test checks
+//! it), then record 4 s. Each case runs once and is shared between the tests.
+
+use rotorwatch::bearing::{Catalogue, DefectFrequencies};
+use rotorwatch::sim::spectrum::{
+    Spectrum, amplitude_spectrum, band_limited, envelope_spectrum, kurtosis, rms, squared_envelope,
+};
+use rotorwatch::sim::{self, ChannelSpec, Params};
+use std::sync::OnceLock;
+
+/// Shaft periods discarded in the tests (the paper: 500).
+const TRANSIENT_PERIODS: f64 = 30.0;
+/// Recorded seconds (as the paper's figures).
+const RECORD_S: f64 = 4.0;
+/// Output rate of the tests, Hz.
+const RATE: f64 = 25_600.0;
+/// The high-frequency band of the acceleration: above the bearing-frequency lines and
+/// their low harmonics (2VC at 1000 r/min is 240 Hz), up to the pass band of the output.
+const HF_BAND: (f64, f64) = (500.0, 10_000.0);
+
+struct Case {
+    params: Params,
+    freqs: DefectFrequencies,
+    disp: Vec<f64>,
+    acc: Vec<f64>,
+    load_sum_n: f64,
+}
+
+fn params(kind: &str, rpm: f64, dt: f64, periods: f64, secs: f64) -> Params {
+    let mut raw = Params::paper_rig_raw();
+    raw.defect.kind = kind.into();
+    raw.sim.rpm = rpm;
+    raw.sim.dt = dt;
+    raw.sim.transient_periods = periods;
+    raw.sim.record_seconds = secs;
+    raw.output.rate_hz = RATE;
+    Params::from_raw(&raw, &Catalogue::builtin()).expect("test parameters are valid")
+}
+
+fn simulate(p: Params) -> Case {
+    let run = sim::run(
+        &p,
+        &[ChannelSpec::BEARING1_DISP, ChannelSpec::BEARING1_ACCEL],
+        &mut |_, _| {},
+    )
+    .expect("simulation runs");
+    let load_sum_n = run
+        .prepared
+        .static_solution
+        .bearing_loads_n
+        .iter()
+        .map(|l| l[0])
+        .sum();
+    let mut signals = run.signals.into_iter();
+    Case {
+        freqs: p.geometry.frequencies_at_rpm(p.rpm),
+        params: p,
+        disp: signals.next().unwrap().samples,
+        acc: signals.next().unwrap().samples,
+        load_sum_n,
+    }
+}
+
+fn case(kind: &'static str, rpm: f64) -> &'static Case {
+    static CELLS: [OnceLock<Case>; 6] = [const { OnceLock::new() }; 6];
+    let i = match (kind, rpm as u32) {
+        ("none", 600) => 0,
+        ("ball", 600) => 1,
+        ("none", 1000) => 2,
+        ("ball", 1000) => 3,
+        ("inner", 600) => 4,
+        ("outer", 600) => 5,
+        _ => unreachable!("no such case"),
+    };
+    CELLS[i].get_or_init(|| simulate(params(kind, rpm, 1e-5, TRANSIENT_PERIODS, RECORD_S)))
+}
+
+fn disp_spectrum(c: &Case) -> Spectrum {
+    amplitude_spectrum(&c.disp, RATE)
+}
+
+fn acc_envelope(c: &Case) -> Spectrum {
+    envelope_spectrum(&c.acc, RATE, HF_BAND.0, HF_BAND.1)
+}
+
+/// Amplitude of the line nearest `f` (±2 bins of 0.25 Hz).
+fn line(s: &Spectrum, f: f64) -> f64 {
+    s.peak_near(f, 2.0 * s.df_hz).1
+}
+
+/// A line's height over the median of the spectrum within ±10 Hz.
+fn over_floor(s: &Spectrum, f: f64) -> f64 {
+    line(s, f) / s.median_in(f - 10.0, f + 10.0)
+}
+
+/// Whether `f` is an integer multiple of `base` within `tol` (fraction of base).
+fn is_multiple(f: f64, base: f64, tol: f64) -> bool {
+    let k = (f / base).round();
+    k >= 1.0 && (f - k * base).abs() <= tol * base
+}
+
+#[test]
+fn static_bearing_loads_carry_the_rotor_weight() {
+    for rpm in [600.0, 1000.0] {
+        let c = case("none", rpm);
+        let w = c.params.weight_n();
+        // Acceptance: within 0.5 %.
+        let err = (c.load_sum_n - w).abs() / w;
+        assert!(err < 0.005, "loads sum {} N vs weight {w} N", c.load_sum_n);
+    }
+}
+
+#[test]
+fn healthy_response_is_periodic() {
+    // Shaft (f_r) and cage-pass (VC = 187/26 f_r for this bearing) excitations share the
+    // period 26/f_r; the healthy motion must repeat with it.
+    for rpm in [600.0, 1000.0] {
+        let c = case("none", rpm);
+        let shift = (26.0 / c.freqs.shaft_hz * RATE).round() as usize;
+        let n = c.disp.len() - shift;
+        let a = &c.disp[..n];
+        let b = &c.disp[shift..];
+        let mean = a.iter().sum::<f64>() / n as f64;
+        let diff = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let size = a.iter().map(|x| (x - mean).powi(2)).sum::<f64>().sqrt();
+        // Tolerance: 1 % of the dynamic part (the transient left after 30 periods is far
+        // below that).
+        assert!(
+            diff < 0.01 * size,
+            "{rpm} r/min: mismatch {:.2e} of the motion",
+            diff / size
+        );
+    }
+}
+
+#[test]
+fn healthy_spectrum_has_vc_and_2vc_and_no_defect_lines() {
+    for rpm in [600.0, 1000.0] {
+        let c = case("none", rpm);
+        let s = disp_spectrum(c);
+        let vc = c.freqs.bpfo_hz;
+        let a_vc = line(&s, vc);
+        // VC and 2VC stand far above the floor (a factor 100 = 40 dB).
+        assert!(
+            over_floor(&s, vc) > 100.0,
+            "{rpm}: VC {:.1}",
+            over_floor(&s, vc)
+        );
+        assert!(
+            over_floor(&s, 2.0 * vc) > 100.0,
+            "{rpm}: 2VC {:.1}",
+            over_floor(&s, 2.0 * vc)
+        );
+        // Nothing at FTF or 2xBSF: below 1e-3 of the VC line (-60 dB).
+        for (name, f) in [
+            ("FTF", c.freqs.ftf_hz),
+            ("2xBSF", 2.0 * c.freqs.bsf_hz),
+            ("VC-FTF", vc - c.freqs.ftf_hz),
+            ("VC+FTF", vc + c.freqs.ftf_hz),
+        ] {
+            assert!(
+                line(&s, f) < 1e-3 * a_vc,
+                "{rpm} r/min: healthy {name} {:.2e} vs VC {a_vc:.2e}",
+                line(&s, f)
+            );
+        }
+    }
+}
+
+#[test]
+fn ball_defect_puts_ftf_sidebands_beside_vc_and_its_multiples() {
+    for rpm in [600.0, 1000.0] {
+        let h = disp_spectrum(case("none", rpm));
+        let c = case("ball", rpm);
+        let s = disp_spectrum(c);
+        let (vc, ftf) = (c.freqs.bpfo_hz, c.freqs.ftf_hz);
+        for k in [1.0, 2.0] {
+            for side in [-1.0, 1.0] {
+                let f = k * vc + side * ftf;
+                // A sideband must be a clear line (10x its local floor) and at least 100x the
+                // healthy level at the same frequency.
+                assert!(
+                    over_floor(&s, f) > 10.0,
+                    "{rpm}: {f:.2} Hz only {:.1}x floor",
+                    over_floor(&s, f)
+                );
+                assert!(
+                    line(&s, f) > 100.0 * line(&h, f),
+                    "{rpm}: {f:.2} Hz {:.2e} vs healthy {:.2e}",
+                    line(&s, f),
+                    line(&h, f)
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn ball_defect_envelope_is_led_by_ftf_and_2xbsf_families() {
+    for rpm in [600.0, 1000.0] {
+        let c = case("ball", rpm);
+        let e = acc_envelope(c);
+        let (ftf, bsf2) = (c.freqs.ftf_hz, 2.0 * c.freqs.bsf_hz);
+        // The ten strongest envelope lines below 3x 2xBSF are all on the FTF grid
+        // (2xBSF = 15 FTF for this bearing, so 2xBSF ± k FTF lies on it too); tolerance 2 %
+        // of FTF plus a bin.
+        let top = e.top_peaks(1.0, 3.0 * bsf2, 10);
+        for (f, _) in &top {
+            let tol = 0.02 + e.df_hz / ftf;
+            assert!(
+                is_multiple(*f, ftf, tol),
+                "{rpm}: envelope line {f} Hz not on the FTF grid: {top:?}"
+            );
+        }
+        // The strongest line is FTF itself (bursts once per cage revolution).
+        assert!(
+            (top[0].0 - ftf).abs() <= 2.0 * e.df_hz,
+            "{rpm}: strongest {top:?}"
+        );
+        // 2xBSF and its FTF sidebands stand out of the floor (a factor 5).
+        for k in [-1.0, 0.0, 1.0] {
+            let f = bsf2 + k * ftf;
+            assert!(
+                over_floor(&e, f) > 5.0,
+                "{rpm}: 2xBSF{k:+}FTF {:.1}x floor",
+                over_floor(&e, f)
+            );
+        }
+        // No shaft line leads: 1x is below the FTF line.
+        assert!(line(&e, c.freqs.shaft_hz) < line(&e, ftf));
+    }
+}
+
+#[test]
+fn ball_defect_bursts_once_per_cage_revolution() {
+    let c = case("ball", 600.0);
+    let env = squared_envelope(&c.acc, RATE, HF_BAND.0, HF_BAND.1);
+    // Smooth over 3 defect strikes (1/2xBSF = 15.8 ms), so one burst is one hump.
+    let w = (3.0 / (2.0 * c.freqs.bsf_hz) * RATE) as usize;
+    let mut smooth = vec![0.0; env.len() - w];
+    let mut acc: f64 = env[..w].iter().sum();
+    for i in 0..smooth.len() {
+        smooth[i] = acc / w as f64;
+        acc += env[i + w] - env[i];
+    }
+    let period = RATE / c.freqs.ftf_hz;
+    let revs = (smooth.len() as f64 / period).floor() as usize;
+    assert!(revs >= 15, "record holds {revs} cage revolutions");
+    let mut peaks = Vec::new();
+    for r in 0..revs {
+        let seg = &smooth[(r as f64 * period) as usize..((r + 1) as f64 * period) as usize];
+        let (imax, max) = seg
+            .iter()
+            .enumerate()
+            .fold((0, 0.0f64), |b, (i, v)| if *v > b.1 { (i, *v) } else { b });
+        let mut sorted = seg.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        // A burst: the hump is 5x the revolution's median envelope.
+        assert!(
+            max > 5.0 * median,
+            "revolution {r}: max/median {:.1}",
+            max / median
+        );
+        peaks.push(r as f64 * period + imax as f64);
+    }
+    // Successive bursts are one cage period apart, within 10 %.
+    for pair in peaks.windows(2) {
+        let gap = (pair[1] - pair[0]) / period;
+        assert!(
+            (gap - 1.0).abs() < 0.10,
+            "burst spacing {gap:.3} cage periods"
+        );
+    }
+}
+
+#[test]
+fn ball_defect_raises_acceleration_kurtosis() {
+    for rpm in [600.0, 1000.0] {
+        let kh = kurtosis(&case("none", rpm).acc);
+        let kb = kurtosis(&case("ball", rpm).acc);
+        // "Several times": at least 3x the healthy value, and impulsive (above 6).
+        assert!(
+            kb > 3.0 * kh && kb > 6.0,
+            "{rpm}: kurtosis ball {kb:.2} vs healthy {kh:.2}"
+        );
+    }
+}
+
+#[test]
+fn faster_shaft_leaves_high_frequency_level_while_1x_grows() {
+    let (a, b) = (case("ball", 600.0), case("ball", 1000.0));
+    let hf = |c: &Case| rms(&band_limited(&c.acc, RATE, HF_BAND.0, HF_BAND.1));
+    let change = hf(b) / hf(a) - 1.0;
+    // Acceptance: the high-frequency acceleration RMS changes by less than 30 %.
+    assert!(change.abs() < 0.30, "HF RMS change {:.1} %", 100.0 * change);
+    // The 1x displacement (unbalance, ∝ ω²) grows: at least by half the ω² ratio 2.78.
+    let x1 = |c: &Case| line(&disp_spectrum(c), c.freqs.shaft_hz);
+    let growth = x1(b) / x1(a);
+    assert!(growth > 1.39, "1x displacement grows only x{growth:.2}");
+}
+
+#[test]
+fn inner_race_defect_shows_bpfi_with_shaft_sidebands() {
+    let c = case("inner", 600.0);
+    let e = acc_envelope(c);
+    let (fi, fr) = (c.freqs.bpfi_hz, c.freqs.shaft_hz);
+    for (name, f) in [
+        ("BPFI", fi),
+        ("BPFI-1x", fi - fr),
+        ("BPFI+1x", fi + fr),
+        ("1x", fr),
+    ] {
+        assert!(
+            over_floor(&e, f) > 5.0,
+            "{name}: {:.1}x floor",
+            over_floor(&e, f)
+        );
+    }
+    // The envelope is modulated by the shaft, not the cage: the FTF line stays low.
+    assert!(line(&e, c.freqs.ftf_hz) < 0.2 * line(&e, fi));
+}
+
+#[test]
+fn outer_race_defect_shows_bpfo_harmonics() {
+    let c = case("outer", 600.0);
+    let e = acc_envelope(c);
+    let fo = c.freqs.bpfo_hz;
+    // The five strongest envelope lines are BPFO harmonics (tolerance a bin).
+    let top = e.top_peaks(1.0, 6.0 * fo, 5);
+    for (f, _) in &top {
+        assert!(
+            is_multiple(*f, fo, 2.0 * e.df_hz / fo),
+            "line {f} Hz is no BPFO harmonic: {top:?}"
+        );
+    }
+    // A fixed defect sees every ball alike: no cage or shaft modulation to speak of.
+    assert!(line(&e, c.freqs.ftf_hz) < 0.05 * line(&e, fo));
+}
+
+#[test]
+fn halving_the_step_changes_the_faulty_rms_by_under_one_percent() {
+    // Shorter run (10 periods of transient, 1 s recorded) of the ball defect at 600 r/min.
+    let a = simulate(params("ball", 600.0, 1e-5, 10.0, 1.0));
+    let b = simulate(params("ball", 600.0, 5e-6, 10.0, 1.0));
+    for (name, x, y) in [
+        ("acceleration", &a.acc, &b.acc),
+        ("displacement", &a.disp, &b.disp),
+    ] {
+        let change = (rms(x) / rms(y) - 1.0).abs();
+        assert!(change < 0.01, "{name} RMS changes {:.2} %", 100.0 * change);
+    }
+}

@@ -1,12 +1,401 @@
-//! Reader for csv recordings (being written).
+//! Delimited-text recordings (CSV and the like), read and written by hand.
+//!
+//! Role: read one-column-per-channel text files into a [`Recording`], and write them.
+//!
+//! * Separators: comma, semicolon, tab or runs of whitespace, detected from the first
+//!   line (a semicolon or tab file may use a decimal comma). Blank lines and lines starting
+//!   with `#` are skipped.
+//! * A first row that does not parse as numbers is a header giving the channel names;
+//!   otherwise channels are `ch0`, `ch1`…
+//! * A first column named `time_s` or `time` is a time axis: the sample rate is derived
+//!   from it, and it is not a channel. [`write`] writes such files.
+//! * **FEMTO PRONOSTIA** files (six numeric columns, no header: hour, minute, second,
+//!   microsecond, horizontal and vertical acceleration) are recognised by their clock
+//!   columns: channels `horiz` and `vert`, sample rate from the time columns.
+//!
+//! Derived sample rates are the inverse of the mean of the regular time steps (those
+//! within ±50 % of the median step), rounded to the precision the time stamps carry: the
+//! FEMTO microsecond column is often written with five significant digits, so single steps
+//! are 30 or 40 µs, but the mean over a record gives 25 600 Hz.
 
-use super::{ReadError, ReadErrorKind, Recording};
+use super::wav::{WriteError, WriteErrorKind};
+use super::{Channel, Format, ReadError, ReadErrorKind, Recording, Sourced};
+use std::io::Write;
 use std::path::Path;
 
-/// Reads a csv recording.
+/// How the cells of a line are separated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sep {
+    Char(char),
+    Whitespace,
+}
+
+impl Sep {
+    /// Semicolon, then tab, then comma, else whitespace: a semicolon or tab file may use
+    /// commas as decimal marks.
+    fn detect(line: &str) -> Sep {
+        if line.contains(';') {
+            Sep::Char(';')
+        } else if line.contains('\t') {
+            Sep::Char('\t')
+        } else if line.contains(',') {
+            Sep::Char(',')
+        } else {
+            Sep::Whitespace
+        }
+    }
+
+    fn decimal_comma(self) -> bool {
+        matches!(self, Sep::Char(';') | Sep::Char('\t'))
+    }
+
+    /// The cells of `line`, trimmed and unquoted. A separator ending the line does not
+    /// start an extra cell.
+    fn split<'a>(self, line: &'a str, out: &mut Vec<&'a str>) {
+        out.clear();
+        match self {
+            Sep::Whitespace => out.extend(line.split_whitespace().map(unquote)),
+            Sep::Char(c) => {
+                let line = line.trim_end();
+                let line = line.strip_suffix(c).unwrap_or(line);
+                out.extend(line.split(c).map(|s| unquote(s.trim())));
+            }
+        }
+    }
+}
+
+/// Strips one pair of matching surrounding quotes.
+fn unquote(s: &str) -> &str {
+    for q in ['"', '\''] {
+        if s.len() >= 2
+            && let Some(inner) = s.strip_prefix(q).and_then(|t| t.strip_suffix(q))
+        {
+            return inner.trim();
+        }
+    }
+    s
+}
+
+/// A cell as a number (`1.9691e+05`, `-0.146`, with a decimal comma when allowed).
+fn parse_num(cell: &str, decimal_comma: bool) -> Option<f64> {
+    if let Ok(x) = cell.parse::<f64>() {
+        return Some(x);
+    }
+    if decimal_comma && cell.contains(',') {
+        return cell.replace(',', ".").parse().ok();
+    }
+    None
+}
+
+/// A cell for a message: quoted, cut to 40 characters.
+fn show(cell: &str) -> String {
+    if cell.is_empty() {
+        "an empty cell".into()
+    } else if cell.chars().count() > 40 {
+        let cut: String = cell.chars().take(40).collect();
+        format!("{cut:?}…")
+    } else {
+        format!("{cell:?}")
+    }
+}
+
+/// Reads a delimited-text recording (see the module documentation for the layouts).
 ///
 /// # Errors
-/// Always, until the reader is written.
+/// [`ReadError`] naming the file: unreadable, not UTF-8, a non-numeric cell or a row of a
+/// different length (naming the line and column), or no data rows.
 pub fn read(path: &Path) -> Result<Recording, ReadError> {
-    Err(ReadError::new(path, ReadErrorKind::Unsupported("reader not written yet".into())))
+    let err = |kind| ReadError::new(path, kind);
+    let bytes = std::fs::read(path).map_err(|e| err(ReadErrorKind::Io(e)))?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| {
+        err(ReadErrorKind::Corrupt(format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        )))
+    })?;
+    parse(path, text).map_err(err)
+}
+
+/// The table in a text file.
+struct Table {
+    /// Header names, when the first row is a header.
+    header: Option<Vec<String>>,
+    /// Values, one vector per column.
+    columns: Vec<Vec<f64>>,
+}
+
+/// Splits `text` into header and numeric columns.
+fn parse_table(text: &str) -> Result<Table, ReadErrorKind> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l))
+        .filter(|(_, l)| {
+            let t = l.trim();
+            !t.is_empty() && !t.starts_with('#')
+        });
+    let Some((first_no, first)) = lines.next() else {
+        return Err(ReadErrorKind::NoSignal(
+            "the file holds no data rows".into(),
+        ));
+    };
+    let sep = Sep::detect(first);
+    let dc = sep.decimal_comma();
+    let mut cells = Vec::new();
+    sep.split(first, &mut cells);
+    let ncols = cells.len();
+    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); ncols];
+    let header = if cells.iter().all(|c| parse_num(c, dc).is_some()) {
+        for (col, c) in columns.iter_mut().zip(&cells) {
+            col.push(parse_num(c, dc).unwrap_or(f64::NAN));
+        }
+        None
+    } else {
+        Some(
+            cells
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    if c.is_empty() {
+                        format!("ch{i}")
+                    } else {
+                        (*c).to_string()
+                    }
+                })
+                .collect(),
+        )
+    };
+    for (no, line) in lines {
+        sep.split(line, &mut cells);
+        if cells.len() != ncols {
+            return Err(ReadErrorKind::Corrupt(format!(
+                "line {no} has {} columns, but line {first_no} has {ncols}",
+                cells.len()
+            )));
+        }
+        for (j, (col, c)) in columns.iter_mut().zip(&cells).enumerate() {
+            let Some(x) = parse_num(c, dc) else {
+                return Err(ReadErrorKind::Corrupt(format!(
+                    "line {no}, column {}: {} is not a number",
+                    j + 1,
+                    show(c)
+                )));
+            };
+            col.push(x);
+        }
+    }
+    if columns.first().is_none_or(Vec::is_empty) {
+        return Err(ReadErrorKind::NoSignal(
+            "the file holds a header row but no data rows".into(),
+        ));
+    }
+    Ok(Table { header, columns })
+}
+
+/// True when the six columns look like FEMTO PRONOSTIA: hour, minute, second integers on
+/// a clock, microsecond in [0, 10⁶), then two accelerations.
+fn is_femto(t: &Table) -> bool {
+    let clock = |col: &[f64], max: f64| {
+        col.iter()
+            .all(|&x| x.fract() == 0.0 && (0.0..max).contains(&x))
+    };
+    t.header.is_none()
+        && t.columns.len() == 6
+        && clock(&t.columns[0], 24.0)
+        && clock(&t.columns[1], 60.0)
+        && clock(&t.columns[2], 61.0)
+        && t.columns[3].iter().all(|&x| (0.0..1e6).contains(&x))
+}
+
+/// Sample rate from time stamps in seconds: the inverse of the mean of the regular steps
+/// (within ±50 % of the median step), rounded to the precision the stamps support. `None`
+/// when the time does not advance.
+fn rate_from_times(t: &[f64]) -> Option<f64> {
+    let mut steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    if steps.is_empty() || steps.iter().any(|d| !d.is_finite()) {
+        return None;
+    }
+    let mid = steps.len() / 2;
+    let median = *steps.select_nth_unstable_by(mid, f64::total_cmp).1;
+    if median <= 0.0 {
+        return None;
+    }
+    let (mut sum, mut count, mut lo, mut hi) = (0.0, 0usize, f64::INFINITY, f64::NEG_INFINITY);
+    for &d in steps
+        .iter()
+        .filter(|&&d| d >= 0.5 * median && d <= 1.5 * median)
+    {
+        sum += d;
+        count += 1;
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    let mean = sum / count as f64;
+    let rate = 1.0 / mean;
+    // The stamps' quantisation shows as the spread of single steps; over `count` steps it
+    // leaves an uncertainty of about spread / count on the mean step.
+    let rel = ((hi - lo) / (count as f64 * mean)).clamp(1e-9, 1e-3);
+    Some(round_within(rate, rate * rel))
+}
+
+/// The value with the fewest significant digits within `tol` of `x` (`x` > 0).
+fn round_within(x: f64, tol: f64) -> f64 {
+    let top = x.log10().floor() as i32;
+    for digits in 1..=17 {
+        let e = top - digits + 1;
+        let v = if e >= 0 {
+            let s = 10f64.powi(e);
+            (x / s).round() * s
+        } else {
+            let s = 10f64.powi(-e);
+            (x * s).round() / s
+        };
+        if (v - x).abs() <= tol {
+            return v;
+        }
+    }
+    x
+}
+
+fn to_f32(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+/// Builds the recording from text read from `path`.
+fn parse(path: &Path, text: &str) -> Result<Recording, ReadErrorKind> {
+    let table = parse_table(text)?;
+    let make = |channels, sample_rate_hz| Recording {
+        path: path.to_path_buf(),
+        format: Format::Csv,
+        channels,
+        sample_rate_hz,
+        shaft_speed_rpm: None,
+    };
+    if is_femto(&table) {
+        let c = &table.columns;
+        let times: Vec<f64> = (0..c[0].len())
+            .map(|i| c[0][i] * 3600.0 + c[1][i] * 60.0 + c[2][i] + c[3][i] * 1e-6)
+            .collect();
+        let rate = rate_from_times(&times)
+            .map(|r| Sourced::new(r, "time columns (mean of steps near the median)"));
+        let channels = vec![
+            Channel {
+                name: "horiz".into(),
+                source: "column 5".into(),
+                samples: to_f32(&c[4]),
+            },
+            Channel {
+                name: "vert".into(),
+                source: "column 6".into(),
+                samples: to_f32(&c[5]),
+            },
+        ];
+        return Ok(make(channels, rate));
+    }
+    let names: Vec<String> = match &table.header {
+        Some(h) => h.clone(),
+        None => (0..table.columns.len()).map(|i| format!("ch{i}")).collect(),
+    };
+    let time_axis = names.first().is_some_and(|n| {
+        table.header.is_some()
+            && (n.eq_ignore_ascii_case("time_s") || n.eq_ignore_ascii_case("time"))
+    });
+    let (rate, skip) = if time_axis {
+        let r = rate_from_times(&table.columns[0]).map(|r| {
+            Sourced::new(
+                r,
+                format!("column {} (mean of steps near the median)", names[0]),
+            )
+        });
+        (r, 1)
+    } else {
+        (None, 0)
+    };
+    let channels: Vec<Channel> = table
+        .columns
+        .iter()
+        .zip(&names)
+        .enumerate()
+        .skip(skip)
+        .map(|(j, (col, name))| Channel {
+            name: name.clone(),
+            source: format!("column {}", j + 1),
+            samples: to_f32(col),
+        })
+        .collect();
+    if channels.is_empty() {
+        return Err(ReadErrorKind::NoSignal(
+            "the only column is the time axis".into(),
+        ));
+    }
+    Ok(make(channels, rate))
+}
+
+/// Writes a comma-separated file: a header row `time_s,<names…>`, then one row per
+/// sample with the time in seconds (`i / sample_rate_hz`) and each channel's value, in
+/// the shortest form that reads back exactly. [`read`] recognises the time column.
+///
+/// # Errors
+/// [`WriteErrorKind::InvalidInput`] for no channels, a name count different from the
+/// channel count, channels of unequal length, a non-positive or non-finite sample rate, or
+/// a name that is empty or holds a comma, quote, `#` or line break;
+/// [`WriteErrorKind::Io`] when the file cannot be written.
+pub fn write(
+    path: &Path,
+    sample_rate_hz: f64,
+    names: &[&str],
+    channels: &[&[f32]],
+) -> Result<(), WriteError> {
+    let invalid = |m: String| WriteError::new(path, WriteErrorKind::InvalidInput(m));
+    let Some(first) = channels.first() else {
+        return Err(invalid("no channels to write".into()));
+    };
+    if names.len() != channels.len() {
+        return Err(invalid(format!(
+            "{} names for {} channels",
+            names.len(),
+            channels.len()
+        )));
+    }
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+        return Err(invalid(format!("sample rate {sample_rate_hz} Hz")));
+    }
+    let len = first.len();
+    if let Some((i, c)) = channels.iter().enumerate().find(|(_, c)| c.len() != len) {
+        return Err(invalid(format!(
+            "channels of unequal length: {} has {len} samples, {} has {}",
+            names[0],
+            names[i],
+            c.len()
+        )));
+    }
+    if let Some(bad) = names.iter().find(|n| {
+        n.trim().is_empty() || n.trim() != **n || n.contains([',', '"', '\'', '#', '\n', '\r'])
+    }) {
+        return Err(invalid(format!(
+            "channel name {bad:?} is empty, padded, or holds a comma, quote, '#' or line break"
+        )));
+    }
+    let io = |e: std::io::Error| WriteError::new(path, WriteErrorKind::Io(e));
+    let file = std::fs::File::create(path).map_err(io)?;
+    let mut w = std::io::BufWriter::new(file);
+    let mut line = String::from("time_s");
+    for n in names {
+        line.push(',');
+        line.push_str(n);
+    }
+    line.push('\n');
+    w.write_all(line.as_bytes()).map_err(io)?;
+    for i in 0..len {
+        line.clear();
+        use std::fmt::Write as _;
+        let _ = write!(line, "{}", i as f64 / sample_rate_hz);
+        for c in channels {
+            let _ = write!(line, ",{}", c[i]);
+        }
+        line.push('\n');
+        w.write_all(line.as_bytes()).map_err(io)?;
+    }
+    w.flush().map_err(io)
 }

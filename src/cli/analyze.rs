@@ -1,15 +1,635 @@
-//! `rotorwatch analyze` (being written).
+//! `rotorwatch analyze`: reads recordings, finds their sample rate, speed and bearing
+//! (from the file where it can, saying where each value came from), runs the analysis
+//! chain and prints a report for a person, JSON for programs, or a plot.
 
+use super::UsageError;
+use crate::bearing::{BearingGeometry, Catalogue, Family};
+use crate::diagnosis::{Analyzer, FaultClass, Report, Settings};
+use crate::dsp::resample::decimate;
+use crate::ingest::file::{Recording, Sourced, read_recording};
+use anyhow::{Context, Result};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+/// Standard gravity, m/s² per g (ISO 80000-3).
+pub const G_MPS2: f64 = 9.806_65;
 
 /// Arguments of `rotorwatch analyze`.
 #[derive(Debug, clap::Args)]
-pub struct AnalyzeArgs {}
+#[command(
+    after_help = "Examples:\n  rotorwatch analyze ../shared/data/cwru/105.mat\n  rotorwatch analyze recording.wav --rpm 600 --bearing paper --unit m/s2\n  rotorwatch analyze ../shared/data/ims/OF.mat --rpm 2000 --bearing ims-za2115 --fs 20000 --segment 20480\n  rotorwatch analyze ../shared/data/cwru/*.mat --json"
+)]
+pub struct AnalyzeArgs {
+    /// Recordings to analyse (.mat, .wav, .csv).
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Channel to analyse, by name (DE, FE, BA for CWRU; gs for MFPT; horiz or vert for
+    /// FEMTO; ch0… otherwise). Default: DE when present, else the first channel.
+    #[arg(long)]
+    pub channel: Option<String>,
+    /// Shaft speed in r/min, overriding the file's own.
+    #[arg(long)]
+    pub rpm: Option<f64>,
+    /// Sample rate in Hz, overriding the file's own (needed when neither the file nor a
+    /// manifest.csv beside it gives one).
+    #[arg(long)]
+    pub fs: Option<f64>,
+    /// Bearing from the catalogue (see config/bearings.toml). Default: inferred from the
+    /// file (CWRU drive end / fan end, MFPT, FEMTO) where it can be.
+    #[arg(long)]
+    pub bearing: Option<String>,
+    /// A bearing catalogue to use instead of the built-in one.
+    #[arg(long, value_name = "FILE")]
+    pub bearings: Option<PathBuf>,
+    /// Unit of the samples: g or m/s2 (for the velocity RMS and the statistics).
+    #[arg(long, default_value = "g")]
+    pub unit: String,
+    /// Decimate by this integer factor (with an anti-alias filter) before analysis.
+    #[arg(long, default_value_t = 1)]
+    pub decimate: usize,
+    /// Analyse consecutive blocks of N samples, one line each, instead of the whole file.
+    #[arg(long, value_name = "N")]
+    pub segment: Option<usize>,
+    /// Use this demodulation band (Hz, LO:HI) instead of the kurtogram's.
+    #[arg(long, value_name = "LO:HI")]
+    pub band: Option<String>,
+    /// Print JSON (one object per file) instead of the report.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw the spectrum and the envelope spectrum with the defect frequencies marked
+    /// (.svg or .png). With several files, the file stem is added to the name.
+    #[arg(long, value_name = "OUT")]
+    pub plot: Option<PathBuf>,
+    /// Print only the one-line summary per file.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Everything resolved about one recording before analysis.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Prepared {
+    /// The file.
+    pub file: PathBuf,
+    /// Channel analysed.
+    pub channel: String,
+    /// Where the channel's samples came from.
+    pub channel_source: String,
+    /// Sample rate after decimation, Hz, with its source.
+    pub fs_hz: Sourced<f64>,
+    /// Shaft speed, r/min, with its source.
+    pub speed_rpm: Sourced<f64>,
+    /// Bearing name, with its source.
+    pub bearing: Sourced<String>,
+    /// Scale from the file's unit to m/s².
+    #[serde(skip)]
+    pub to_mps2: f64,
+    /// Samples (after decimation).
+    #[serde(skip)]
+    pub samples: Vec<f32>,
+}
 
 /// Runs `rotorwatch analyze`.
 ///
 /// # Errors
-/// Any failure, with its context.
-pub fn run(_args: &AnalyzeArgs) -> anyhow::Result<ExitCode> {
-    Ok(ExitCode::SUCCESS)
+/// A file that cannot be read or lacks what the analysis needs, or bad arguments.
+pub fn run(args: &AnalyzeArgs) -> Result<ExitCode> {
+    let catalogue = match &args.bearings {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading bearing catalogue {}", p.display()))?;
+            Catalogue::from_toml(&text).map_err(|e| UsageError {
+                message: format!("{}: {e}", p.display()),
+            })?
+        }
+        None => Catalogue::builtin(),
+    };
+    let to_mps2 = match args.unit.as_str() {
+        "g" => G_MPS2,
+        "m/s2" | "m/s^2" | "mps2" => 1.0,
+        other => {
+            return Err(UsageError {
+                message: format!("--unit {other:?}: use g or m/s2"),
+            }
+            .into());
+        }
+    };
+    let band = match &args.band {
+        None => None,
+        Some(s) => Some(parse_band(s)?),
+    };
+    if args.decimate == 0 {
+        return Err(UsageError {
+            message: "--decimate must be at least 1".into(),
+        }
+        .into());
+    }
+    let mut analyzer = Analyzer::new(Settings {
+        fixed_band_hz: band,
+        ..Settings::default()
+    });
+    let many = args.files.len() > 1;
+    let mut totals: BTreeMap<&'static str, usize> = BTreeMap::new();
+    let mut failures = 0usize;
+    for file in &args.files {
+        let outcome = prepare(args, file, &catalogue, to_mps2).and_then(|p| {
+            let bearing = catalogue
+                .get(&p.bearing.value)
+                .expect("bearing resolved from the catalogue");
+            analyse_one(args, &mut analyzer, &p, bearing, many)
+        });
+        match outcome {
+            Ok(classes) => {
+                for c in classes {
+                    *totals.entry(c.label()).or_default() += 1;
+                }
+            }
+            Err(e) => {
+                failures += 1;
+                if !many {
+                    return Err(e);
+                }
+                eprintln!("rotorwatch: {}: {e:#}", file.display());
+            }
+        }
+    }
+    if many && !args.json {
+        let parts: Vec<String> = totals.iter().map(|(k, v)| format!("{v} {k}")).collect();
+        println!(
+            "total: {} files analysed, {} failed; verdicts: {}",
+            args.files.len() - failures,
+            failures,
+            if parts.is_empty() {
+                "none".into()
+            } else {
+                parts.join(", ")
+            }
+        );
+    }
+    Ok(if failures > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn parse_band(s: &str) -> Result<(f64, f64)> {
+    let bad = || UsageError {
+        message: format!("--band {s:?}: expected LO:HI in Hz, e.g. 2000:4000"),
+    };
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let lo: f64 = a.trim().parse().map_err(|_| bad())?;
+    let hi: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(lo >= 0.0 && hi > lo) {
+        return Err(bad().into());
+    }
+    Ok((lo, hi))
+}
+
+/// Reads a file and resolves channel, sample rate, speed and bearing.
+///
+/// # Errors
+/// The file cannot be read, or a value the analysis needs is nowhere to be found.
+pub fn prepare(
+    args: &AnalyzeArgs,
+    file: &Path,
+    catalogue: &Catalogue,
+    to_mps2: f64,
+) -> Result<Prepared> {
+    let rec = read_recording(file)?;
+    let manifest = manifest_row(file);
+    let channel = match &args.channel {
+        Some(name) => rec.channel(name).ok_or_else(|| UsageError {
+            message: format!(
+                "{}: no channel {name:?}; the file has {}",
+                file.display(),
+                rec.channel_names().join(", ")
+            ),
+        })?,
+        None => rec.channel("DE").unwrap_or(&rec.channels[0]),
+    };
+    let fs = resolve_fs(args.fs, &rec, manifest.as_ref()).ok_or_else(|| UsageError {
+        message: format!(
+            "{}: the sample rate is not in the file (and no manifest.csv beside it names it); pass --fs HZ",
+            file.display()
+        ),
+    })?;
+    let speed = resolve_rpm(args.rpm, &rec, manifest.as_ref()).ok_or_else(|| UsageError {
+        message: format!(
+            "{}: the shaft speed is not in the file; pass --rpm R",
+            file.display()
+        ),
+    })?;
+    if !(fs.value > 0.0 && fs.value.is_finite()) {
+        return Err(UsageError {
+            message: format!(
+                "{}: sample rate {} Hz is not positive",
+                file.display(),
+                fs.value
+            ),
+        }
+        .into());
+    }
+    if !(speed.value > 0.0 && speed.value.is_finite()) {
+        return Err(UsageError {
+            message: format!(
+                "{}: shaft speed {} r/min is not positive",
+                file.display(),
+                speed.value
+            ),
+        }
+        .into());
+    }
+    let bearing = match &args.bearing {
+        Some(b) => Sourced::new(b.clone(), "--bearing"),
+        None => infer_bearing(&rec, channel).ok_or_else(|| UsageError {
+            message: format!(
+                "{}: cannot tell which bearing this sensor watches; pass --bearing NAME (one of: {})",
+                file.display(),
+                catalogue.names().join(", ")
+            ),
+        })?,
+    };
+    if catalogue.get(&bearing.value).is_none() {
+        return Err(UsageError {
+            message: format!(
+                "unknown bearing {:?}; the catalogue has {}",
+                bearing.value,
+                catalogue.names().join(", ")
+            ),
+        }
+        .into());
+    }
+    let mut samples = channel.samples.clone();
+    let mut fs_hz = fs;
+    if args.decimate > 1 {
+        samples = decimate(&samples, args.decimate);
+        fs_hz = Sourced::new(
+            fs_hz.value / args.decimate as f64,
+            format!("{}, decimated by {}", fs_hz.source, args.decimate),
+        );
+    }
+    Ok(Prepared {
+        file: file.to_path_buf(),
+        channel: channel.name.clone(),
+        channel_source: channel.source.clone(),
+        fs_hz,
+        speed_rpm: speed,
+        bearing,
+        to_mps2,
+        samples,
+    })
+}
+
+fn resolve_fs(
+    flag: Option<f64>,
+    rec: &Recording,
+    manifest: Option<&ManifestRow>,
+) -> Option<Sourced<f64>> {
+    if let Some(v) = flag {
+        return Some(Sourced::new(v, "--fs"));
+    }
+    if let Some(v) = &rec.sample_rate_hz {
+        return Some(v.clone());
+    }
+    manifest
+        .and_then(|m| m.fs_hz)
+        .map(|v| Sourced::new(v, "manifest.csv beside the file"))
+}
+
+fn resolve_rpm(
+    flag: Option<f64>,
+    rec: &Recording,
+    manifest: Option<&ManifestRow>,
+) -> Option<Sourced<f64>> {
+    if let Some(v) = flag {
+        return Some(Sourced::new(v, "--rpm"));
+    }
+    if let Some(v) = &rec.shaft_speed_rpm {
+        return Some(v.clone());
+    }
+    manifest
+        .and_then(|m| m.rpm)
+        .map(|v| Sourced::new(v, "manifest.csv beside the file"))
+}
+
+/// Which bearing a channel watches, where the file says so by its layout: a CWRU
+/// drive-end or fan-end variable, the MFPT `bearing` struct, a FEMTO PRONOSTIA file.
+fn infer_bearing(
+    rec: &Recording,
+    channel: &crate::ingest::file::Channel,
+) -> Option<Sourced<String>> {
+    let src = &channel.source;
+    if src.contains("_DE_time") {
+        return Some(Sourced::new(
+            "cwru-6205".into(),
+            "CWRU drive-end variable (SKF 6205)",
+        ));
+    }
+    if src.contains("_FE_time") {
+        return Some(Sourced::new(
+            "cwru-6203".into(),
+            "CWRU fan-end variable (SKF 6203)",
+        ));
+    }
+    if src.contains("bearing.gs") {
+        return Some(Sourced::new("mfpt".into(), "MFPT struct bearing"));
+    }
+    if rec.channel("horiz").is_some() && rec.channel("vert").is_some() {
+        return Some(Sourced::new("femto".into(), "FEMTO PRONOSTIA file layout"));
+    }
+    None
+}
+
+/// A row of a `manifest.csv` beside a recording (the data sets' sidecar format:
+/// `file,dataset,fs_hz,rpm,…`).
+#[derive(Debug, Clone)]
+struct ManifestRow {
+    fs_hz: Option<f64>,
+    rpm: Option<f64>,
+}
+
+fn manifest_row(file: &Path) -> Option<ManifestRow> {
+    let dir = file.parent()?;
+    let text = std::fs::read_to_string(dir.join("manifest.csv")).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').map(str::trim).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (file_col, fs_col, rpm_col) = (col("file")?, col("fs_hz"), col("rpm"));
+    let name = file.file_name()?.to_str()?;
+    for line in lines {
+        let cells = split_csv(line);
+        let Some(f) = cells.get(file_col) else {
+            continue;
+        };
+        let f = f.trim();
+        if f == name
+            || f.ends_with(&format!("/{name}"))
+                && dir.ends_with(f.rsplit_once('/').map_or("", |x| x.0))
+        {
+            let num = |c: Option<usize>| {
+                c.and_then(|i| cells.get(i))
+                    .and_then(|v| v.split_whitespace().next())
+                    .and_then(|v| v.parse::<f64>().ok())
+            };
+            return Some(ManifestRow {
+                fs_hz: num(fs_col),
+                rpm: num(rpm_col),
+            });
+        }
+    }
+    None
+}
+
+fn split_csv(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    let mut quoted = false;
+    for ch in line.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            ',' if !quoted => out.push(std::mem::take(&mut cur)),
+            _ => cur.push(ch),
+        }
+    }
+    out.push(cur);
+    out
+}
+
+/// The JSON object printed per file (or per block with `--segment`).
+#[derive(Debug, serde::Serialize)]
+struct JsonOut<'a> {
+    #[serde(flatten)]
+    prepared: &'a Prepared,
+    block: Option<(usize, usize)>,
+    report: &'a Report,
+}
+
+fn analyse_one(
+    args: &AnalyzeArgs,
+    analyzer: &mut Analyzer,
+    p: &Prepared,
+    bearing: &BearingGeometry,
+    many: bool,
+) -> Result<Vec<FaultClass>> {
+    let shaft_hz = p.speed_rpm.value / 60.0;
+    let fs = p.fs_hz.value;
+    let blocks: Vec<(usize, usize)> = match args.segment {
+        Some(0) => {
+            return Err(UsageError {
+                message: "--segment must be at least 1 sample".into(),
+            }
+            .into());
+        }
+        Some(n) => (0..p.samples.len() / n)
+            .map(|i| (i * n, (i + 1) * n))
+            .collect(),
+        None => vec![(0, p.samples.len())],
+    };
+    if blocks.is_empty() {
+        return Err(UsageError {
+            message: format!(
+                "{}: {} samples, fewer than one segment of {}",
+                p.file.display(),
+                p.samples.len(),
+                args.segment.unwrap_or(0)
+            ),
+        }
+        .into());
+    }
+    let mut classes = Vec::new();
+    if !args.json && !args.quiet && !many {
+        print!("{}", header_text(p, bearing));
+    }
+    for (bi, &(a, b)) in blocks.iter().enumerate() {
+        let report = analyzer.analyze(&p.samples[a..b], fs, shaft_hz, bearing);
+        classes.push(report.verdict.class);
+        if args.json {
+            let out = JsonOut {
+                prepared: p,
+                block: args.segment.map(|_| (a, b)),
+                report: &report,
+            };
+            println!("{}", serde_json::to_string(&out)?);
+        } else if many || args.quiet {
+            let name = p.file.file_name().map_or_else(
+                || p.file.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            let block = args
+                .segment
+                .map_or(String::new(), |_| format!(" block {}", bi + 1));
+            println!("{name}{block}: {}", report.verdict.summary);
+        } else if args.segment.is_some() {
+            println!(
+                "block {} [{a}..{b}) {:.2} s: RMS {:.3} kurtosis {:.1}: {}",
+                bi + 1,
+                a as f64 / fs,
+                report.stats.rms,
+                report.stats.kurtosis,
+                report.verdict.summary
+            );
+        } else {
+            print!("{}", report_text(p, &report));
+        }
+        if let Some(out) = &args.plot {
+            let target = if many || args.segment.is_some() {
+                let stem = p
+                    .file
+                    .file_stem()
+                    .map_or("plot".into(), |s| s.to_string_lossy().into_owned());
+                let suffix = args
+                    .segment
+                    .map_or(String::new(), |_| format!("-{}", bi + 1));
+                let ext = out
+                    .extension()
+                    .map_or("svg".into(), |e| e.to_string_lossy().into_owned());
+                let base = out.with_extension("");
+                PathBuf::from(format!("{}-{stem}{suffix}.{ext}", base.display()))
+            } else {
+                out.clone()
+            };
+            super::plot::draw(&target, p, &p.samples[a..b], &report)
+                .with_context(|| format!("drawing {}", target.display()))?;
+            if !args.json {
+                eprintln!("plot written to {}", target.display());
+            }
+        }
+    }
+    Ok(classes)
+}
+
+fn header_text(p: &Prepared, bearing: &BearingGeometry) -> String {
+    let mut s = String::new();
+    let fs = p.fs_hz.value;
+    let f = bearing.frequencies_at_rpm(p.speed_rpm.value);
+    let _ = writeln!(s, "file      {}", p.file.display());
+    let _ = writeln!(
+        s,
+        "channel   {} ({}), {} samples at {} Hz ({}), {:.2} s",
+        p.channel,
+        p.channel_source,
+        p.samples.len(),
+        fs,
+        p.fs_hz.source,
+        p.samples.len() as f64 / fs
+    );
+    let _ = writeln!(
+        s,
+        "speed     {:.1} r/min = {:.3} Hz ({})",
+        p.speed_rpm.value, f.shaft_hz, p.speed_rpm.source
+    );
+    let _ = writeln!(
+        s,
+        "bearing   {} — {} ({})",
+        bearing.name, bearing.designation, p.bearing.source
+    );
+    let _ = writeln!(
+        s,
+        "          FTF {:.2} Hz  BSF {:.2} Hz  2xBSF {:.2} Hz  BPFO {:.2} Hz  BPFI {:.2} Hz",
+        f.ftf_hz,
+        f.bsf_hz,
+        f.of(Family::TwoBsf),
+        f.bpfo_hz,
+        f.bpfi_hz
+    );
+    s
+}
+
+/// The report for a person.
+pub fn report_text(p: &Prepared, r: &Report) -> String {
+    let mut s = String::new();
+    let st = &r.stats;
+    let unit = if p.to_mps2 == 1.0 { "m/s²" } else { "g" };
+    let _ = writeln!(
+        s,
+        "stats     RMS {:.4} {unit}  peak {:.3} {unit}  crest {:.2}  kurtosis {:.2}  velocity RMS {:.3} mm/s (10–1000 Hz){}",
+        st.rms,
+        st.peak,
+        st.crest,
+        st.kurtosis,
+        r.velocity_rms * p.to_mps2 * 1e3,
+        if st.clipped > 0 {
+            format!("  CLIPPED: {} samples at the extreme", st.clipped)
+        } else {
+            String::new()
+        }
+    );
+    if let Some(b) = r.chosen_band() {
+        let band = b.ses.band;
+        let _ = writeln!(
+            s,
+            "band      {:.0}–{:.0} Hz ({}, level {:.1}, spectral kurtosis {:.2}); SES {:.2} Hz/bin, {} segments",
+            band.lo_hz, band.hi_hz, b.role, band.level, band.kurtosis, b.ses.df_hz, b.ses.segments
+        );
+        let _ = writeln!(
+            s,
+            "lines     (significant from evidence {:.1}: −log10 of the chance that noise makes such a peak)",
+            r.line_threshold
+        );
+        let _ = writeln!(
+            s,
+            "          {:<12} {:>9} {:>9} {:>7} {:>8}  {}",
+            "line", "expect Hz", "found Hz", "SNR dB", "evidence", ""
+        );
+        for l in b.lines.iter().filter(|l| l.testable) {
+            let mark = if l.evidence >= r.line_threshold {
+                "*"
+            } else {
+                ""
+            };
+            let shared = if l.unique { "" } else { " (shared)" };
+            let _ = writeln!(
+                s,
+                "          {:<12} {:>9.2} {:>9.2} {:>7.1} {:>8.1}  {mark}{shared}",
+                l.label, l.expected_hz, l.found_hz, l.snr_db, l.evidence
+            );
+        }
+        let peaks: Vec<String> = b
+            .top_peaks
+            .iter()
+            .map(|(hz, db)| format!("{hz:.1} Hz ({:.2}x, {db:+.0} dB)", hz / r.shaft_hz))
+            .collect();
+        let _ = writeln!(s, "peaks     {}", peaks.join(", "));
+        let _ = writeln!(
+            s,
+            "classes   {}",
+            b.classes
+                .iter()
+                .map(|c| format!("{} {:.1}", c.class, c.score))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    for (i, b) in r.bands.iter().enumerate() {
+        if Some(i) == r.chosen {
+            continue;
+        }
+        let band = b.ses.band;
+        let _ = writeln!(
+            s,
+            "also      {:.0}–{:.0} Hz ({}, SK {:.2}): {}; peaks {}",
+            band.lo_hz,
+            band.hi_hz,
+            b.role,
+            band.kurtosis,
+            b.classes
+                .iter()
+                .map(|c| format!("{} {:.1}", c.class, c.score))
+                .collect::<Vec<_>>()
+                .join(", "),
+            b.top_peaks
+                .iter()
+                .take(5)
+                .map(|(hz, db)| format!("{hz:.1} Hz ({:.2}x, {db:+.0} dB)", hz / r.shaft_hz))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let _ = writeln!(s, "verdict   {}", r.verdict.summary);
+    for e in &r.verdict.evidence {
+        let _ = writeln!(s, "          - {e}");
+    }
+    s
 }

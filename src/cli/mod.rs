@@ -3,6 +3,7 @@
 //! whole error chain and picks the exit code (0 ok, 1 failure, 2 usage or invalid input).
 
 pub mod analyze;
+pub mod plot;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};

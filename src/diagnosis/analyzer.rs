@@ -1,0 +1,384 @@
+//! The analysis of one block, end to end: statistics, whitening, kurtogram, envelope
+//! spectra of the candidate bands, line checks, class evidence and the verdict. An
+//! [`Analyzer`] keeps its FFT plans and buffers, so one per thread analyses window after
+//! window without planning again.
+
+use super::lines::{LineCheck, SearchSettings, check_lines};
+use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, score_class};
+use crate::bearing::{BearingGeometry, DefectFrequencies};
+use crate::dsp::envelope::{SesScratch, ses, whiten};
+use crate::dsp::kurtogram::{Kurtogram, kurtogram, levels};
+use crate::dsp::peaks::{local_maxima, median};
+use crate::dsp::spectrum::velocity_rms;
+use crate::dsp::{Band, EnvelopeSpectrum, FftEngine, TimeStats};
+
+/// How blocks are analysed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Relative slip tolerance of defect lines (default 0.02).
+    pub slip: f64,
+    /// Harmonics tested per family (default 3).
+    pub harmonics: u32,
+    /// Deepest kurtogram level (default 6; bands narrower than the widest defect family
+    /// with its sidebands are never used, whatever this says).
+    pub kurtogram_max_level: u32,
+    /// A fixed demodulation band, Hz, instead of the kurtogram's choice.
+    pub fixed_band_hz: Option<(f64, f64)>,
+    /// Family-wise false-alarm probability for calling a line significant, before the
+    /// correction for the number of lines and bands tried (default 0.01).
+    pub false_alarm: f64,
+    /// Velocity band of ISO 20816, Hz.
+    pub velocity_band_hz: (f64, f64),
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            slip: 0.02,
+            harmonics: 3,
+            kurtogram_max_level: 6,
+            fixed_band_hz: None,
+            false_alarm: 0.01,
+            velocity_band_hz: (10.0, 1000.0),
+        }
+    }
+}
+
+/// The envelope analysis of one candidate band.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BandResult {
+    /// Why this band was tried: `full band`, `kurtogram best`, `kurtogram best elsewhere`,
+    /// `fixed`.
+    pub role: &'static str,
+    /// Its squared envelope spectrum.
+    #[serde(skip)]
+    pub ses: EnvelopeSpectrum,
+    /// Every line tested in it.
+    pub lines: Vec<LineCheck>,
+    /// The strongest peaks of its SES up to the widest family, whatever explains them:
+    /// (frequency Hz, power over the local median in dB).
+    pub top_peaks: Vec<(f64, f64)>,
+    /// The evidence per defect class.
+    pub classes: Vec<ClassEvidence>,
+}
+
+/// Everything the analysis of one block found.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Report {
+    /// Sample rate, Hz.
+    pub fs_hz: f64,
+    /// Shaft speed, Hz.
+    pub shaft_hz: f64,
+    /// The bearing's defect frequencies at that speed.
+    pub frequencies: DefectFrequencies,
+    /// Time statistics of the block (in its unit).
+    pub stats: TimeStats,
+    /// Velocity RMS over the ISO band, in the block's unit times seconds.
+    pub velocity_rms: f64,
+    /// The kurtogram (absent when a fixed band was used or the block had no signal).
+    pub kurtogram: Option<Kurtogram>,
+    /// The candidate bands, each with its lines and class evidence.
+    pub bands: Vec<BandResult>,
+    /// Index into `bands` of the band that carries the verdict.
+    pub chosen: Option<usize>,
+    /// Evidence a single line needed to count (−log10 p, after correction).
+    pub line_threshold: f64,
+    /// The conclusion.
+    pub verdict: Verdict,
+}
+
+impl Report {
+    /// The band that carries the verdict.
+    pub fn chosen_band(&self) -> Option<&BandResult> {
+        self.chosen.and_then(|i| self.bands.get(i))
+    }
+
+    /// The evidence for `class` in the chosen band.
+    pub fn class_evidence(&self, class: FaultClass) -> Option<&ClassEvidence> {
+        self.chosen_band()
+            .and_then(|b| b.classes.iter().find(|c| c.class == class))
+    }
+}
+
+/// Analyses blocks; keeps plans and buffers between calls.
+#[derive(Debug, Default)]
+pub struct Analyzer {
+    fft: FftEngine,
+    ses_scratch: SesScratch,
+    median_scratch: Vec<f32>,
+    /// The settings in force.
+    pub settings: Settings,
+}
+
+impl Analyzer {
+    /// An analyzer with `settings`.
+    pub fn new(settings: Settings) -> Self {
+        Analyzer {
+            settings,
+            ..Default::default()
+        }
+    }
+
+    /// FFTs performed so far.
+    pub fn transforms(&self) -> u64 {
+        self.fft.transforms()
+    }
+
+    /// The narrowest band that can show every family with its sidebands: three
+    /// harmonics of BPFI with the upper 1x sideband, and so on, plus 10 % margin.
+    pub fn min_band_hz(&self, f: &DefectFrequencies) -> f64 {
+        let h = f64::from(self.settings.harmonics);
+        let need = [
+            h * f.bpfi_hz + f.shaft_hz,
+            (h + 1.0) * f.bpfo_hz,
+            h * 2.0 * f.bsf_hz + f.ftf_hz,
+        ];
+        1.1 * need.iter().cloned().fold(0.0, f64::max) / 0.9
+    }
+
+    /// Analyses one block `x` sampled at `fs_hz`, of a machine turning at `shaft_hz`,
+    /// watched on `bearing`.
+    pub fn analyze(
+        &mut self,
+        x: &[f32],
+        fs_hz: f64,
+        shaft_hz: f64,
+        bearing: &BearingGeometry,
+    ) -> Report {
+        let frequencies = bearing.orders().at(shaft_hz);
+        let stats = TimeStats::of(x);
+        let velocity_rms = velocity_rms(&mut self.fft, x, fs_hz, self.settings.velocity_band_hz);
+        let mut report = Report {
+            fs_hz,
+            shaft_hz,
+            frequencies,
+            stats,
+            velocity_rms,
+            kurtogram: None,
+            bands: Vec::new(),
+            chosen: None,
+            line_threshold: 0.0,
+            verdict: Verdict {
+                class: FaultClass::NoSignal,
+                strength: None,
+                score: 0.0,
+                summary: String::new(),
+                evidence: Vec::new(),
+            },
+        };
+        if let Some(reason) = stats.no_signal_reason() {
+            report.verdict.summary = format!("no signal: {reason}");
+            report.verdict.evidence.push(reason);
+            return report;
+        }
+        let Some(white) = whiten(&mut self.fft, fs_hz, x) else {
+            report.verdict.summary = "no signal: block too short".into();
+            return report;
+        };
+        let nyq = fs_hz / 2.0;
+        let min_band = self.min_band_hz(&frequencies).min(nyq);
+        let full = Band {
+            lo_hz: 0.0,
+            hi_hz: nyq,
+            level: 0.0,
+            kurtosis: 0.0,
+        };
+        let mut candidates: Vec<(&'static str, Band)> = Vec::new();
+        if let Some((lo, hi)) = self.settings.fixed_band_hz {
+            candidates.push((
+                "fixed",
+                Band {
+                    lo_hz: lo,
+                    hi_hz: hi,
+                    level: f64::NAN,
+                    kurtosis: 0.0,
+                },
+            ));
+        } else {
+            let lv = levels(fs_hz, min_band, self.settings.kurtogram_max_level);
+            let k = kurtogram(&mut self.fft, &white, &lv);
+            let full_sk = k.cells.first().map_or(0.0, |c| c.band.kurtosis);
+            candidates.push((
+                "full band",
+                Band {
+                    kurtosis: full_sk,
+                    ..full
+                },
+            ));
+            if let Some(best) = k.best().map(|c| c.band) {
+                if best.level > 0.0 {
+                    candidates.push(("kurtogram best", best));
+                    if let Some(other) = k.best_elsewhere(&best).map(|c| c.band) {
+                        if other.level > 0.0 {
+                            candidates.push(("kurtogram best elsewhere", other));
+                        }
+                    }
+                }
+            }
+            report.kurtogram = Some(k);
+        }
+        // SES resolution: fine enough to separate FTF sidebands (FTF/8), never finer
+        // than needed (0.1 Hz).
+        let df_target = (frequencies.ftf_hz / 8.0).max(0.1);
+        let search = SearchSettings {
+            slip: self.settings.slip,
+            harmonics: self.settings.harmonics,
+        };
+        let mut bands = Vec::with_capacity(candidates.len());
+        let mut tested = 0usize;
+        for (role, band) in candidates {
+            let spectrum = ses(
+                &mut self.fft,
+                &white,
+                band,
+                df_target,
+                &mut self.ses_scratch,
+            );
+            let lines = check_lines(&spectrum, &frequencies, &search, &mut self.median_scratch);
+            tested += lines.iter().filter(|l| l.testable).count();
+            let limit = (min_band / (spectrum.df_hz * 1.1)) as usize;
+            let upto = &spectrum.power[..limit.min(spectrum.power.len())];
+            let top_peaks = local_maxima(upto, 4.0, 40, 10)
+                .iter()
+                .map(|p| {
+                    (
+                        p.position * spectrum.df_hz,
+                        10.0 * (p.height
+                            / f64::from(median(
+                                &upto[p.bin.saturating_sub(40)..(p.bin + 40).min(upto.len())],
+                                &mut self.median_scratch,
+                            ))
+                            .max(1e-30))
+                        .log10(),
+                    )
+                })
+                .collect();
+            bands.push(BandResult {
+                role,
+                ses: spectrum,
+                lines,
+                top_peaks,
+                classes: Vec::new(),
+            });
+        }
+        // A line counts when its probability under noise, times every line tried in every
+        // band, stays below the family-wise false-alarm probability.
+        let threshold = -(self.settings.false_alarm / tested.max(1) as f64).log10();
+        for b in &mut bands {
+            b.classes = FaultClass::DEFECTS
+                .iter()
+                .map(|&c| score_class(c, &b.lines, threshold))
+                .collect();
+        }
+        report.line_threshold = threshold;
+        report.bands = bands;
+        decide(&mut report);
+        report
+    }
+}
+
+/// Picks the class and the band that carries it.
+fn decide(report: &mut Report) {
+    let mut best: Option<(usize, &ClassEvidence)> = None;
+    for (i, b) in report.bands.iter().enumerate() {
+        for c in &b.classes {
+            if best.is_none_or(|(_, e)| c.score > e.score) {
+                best = Some((i, c));
+            }
+        }
+    }
+    let stats = report.stats;
+    let Some((band_index, top)) = best.filter(|(_, e)| e.score > 0.0) else {
+        report.chosen = Some(0);
+        let sk = report
+            .kurtogram
+            .as_ref()
+            .and_then(|k| k.best())
+            .map_or(0.0, |c| c.band.kurtosis);
+        if stats.kurtosis > 6.0 {
+            report.verdict = Verdict {
+                class: FaultClass::Unclassified,
+                strength: None,
+                score: 0.0,
+                summary: format!(
+                    "abnormal, no defect family: impulsive signal (kurtosis {:.1}, crest {:.1}) but no defect line is significant",
+                    stats.kurtosis, stats.crest
+                ),
+                evidence: vec![
+                    format!(
+                        "kurtosis {:.1} (3 for a healthy, Gaussian-like signal)",
+                        stats.kurtosis
+                    ),
+                    format!("largest spectral kurtosis {sk:.2}"),
+                ],
+            };
+        } else {
+            report.verdict = Verdict {
+                class: FaultClass::Normal,
+                strength: None,
+                score: 0.0,
+                summary: "normal: no defect line is significant".into(),
+                evidence: vec![format!(
+                    "kurtosis {:.1}, crest {:.1}; no line above evidence {:.1}",
+                    stats.kurtosis, stats.crest, report.line_threshold
+                )],
+            };
+        }
+        return;
+    };
+    let top = top.clone();
+    report.chosen = Some(band_index);
+    // The runner-up class in the same band.
+    let runner = report.bands[band_index]
+        .classes
+        .iter()
+        .filter(|c| c.class != top.class)
+        .max_by(|a, b| a.score.total_cmp(&b.score))
+        .cloned();
+    let strength = if top.score > 30.0 {
+        Strength::Strong
+    } else if top.score > 6.0 {
+        Strength::Clear
+    } else {
+        Strength::Weak
+    };
+    let band = report.bands[band_index].ses.band;
+    let mut evidence = top.carried_by.clone();
+    evidence.push(format!(
+        "band {:.0}-{:.0} Hz ({}), SK {:.2}",
+        band.lo_hz, band.hi_hz, report.bands[band_index].role, band.kurtosis
+    ));
+    if let Some(r) = &runner {
+        if r.score > 0.5 * top.score {
+            report.verdict = Verdict {
+                class: FaultClass::Unclassified,
+                strength: None,
+                score: top.score,
+                summary: format!(
+                    "abnormal, no defect family: lines of both {} (score {:.1}) and {} (score {:.1})",
+                    top.class, top.score, r.class, r.score
+                ),
+                evidence: top
+                    .carried_by
+                    .iter()
+                    .chain(r.carried_by.iter())
+                    .cloned()
+                    .collect(),
+            };
+            return;
+        }
+    }
+    report.verdict = Verdict {
+        class: top.class,
+        strength: Some(strength),
+        score: top.score,
+        summary: format!(
+            "{} defect ({:?}, score {:.1}): {}",
+            top.class,
+            strength,
+            top.score,
+            top.carried_by.first().cloned().unwrap_or_default()
+        ),
+        evidence,
+    };
+}

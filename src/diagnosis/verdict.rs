@@ -1,0 +1,143 @@
+//! The verdict: which fault class the evidence supports, how strongly, and which lines
+//! carry it — or an honest "unclassified" when the signal is abnormal but no defect
+//! family explains it.
+
+use super::lines::LineCheck;
+
+/// Fault classes, plus the two outcomes that are not a bearing class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultClass {
+    /// No evidence of a bearing defect and nothing abnormal.
+    Normal,
+    /// Outer-race defect (BPFO family).
+    OuterRace,
+    /// Inner-race defect (BPFI family with 1x sidebands).
+    InnerRace,
+    /// Rolling-element defect (2xBSF / BSF family with FTF sidebands).
+    Ball,
+    /// Cage defect (FTF family).
+    Cage,
+    /// Abnormal (impulsive, or lines of several classes) but no defect family is
+    /// supported well enough to name.
+    Unclassified,
+    /// The block carries no signal (flat, stopped machine, dead sensor).
+    NoSignal,
+}
+
+impl FaultClass {
+    /// The bearing classes that lines can support.
+    pub const DEFECTS: [FaultClass; 4] = [
+        FaultClass::OuterRace,
+        FaultClass::InnerRace,
+        FaultClass::Ball,
+        FaultClass::Cage,
+    ];
+
+    /// A name for people.
+    pub fn label(self) -> &'static str {
+        match self {
+            FaultClass::Normal => "normal",
+            FaultClass::OuterRace => "outer race",
+            FaultClass::InnerRace => "inner race",
+            FaultClass::Ball => "ball",
+            FaultClass::Cage => "cage",
+            FaultClass::Unclassified => "abnormal, no defect family",
+            FaultClass::NoSignal => "no signal",
+        }
+    }
+
+    /// A stable identifier for programs and metrics.
+    pub fn id(self) -> &'static str {
+        match self {
+            FaultClass::Normal => "normal",
+            FaultClass::OuterRace => "outer_race",
+            FaultClass::InnerRace => "inner_race",
+            FaultClass::Ball => "ball",
+            FaultClass::Cage => "cage",
+            FaultClass::Unclassified => "unclassified",
+            FaultClass::NoSignal => "no_signal",
+        }
+    }
+}
+
+impl std::fmt::Display for FaultClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.label())
+    }
+}
+
+/// The evidence for one class in one envelope spectrum.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ClassEvidence {
+    /// The class.
+    pub class: FaultClass,
+    /// Combined evidence of its unique lines (−log10 probability, corrected for the
+    /// lines and bands tried); 0 when none is significant.
+    pub score: f64,
+    /// Unique lines of the class that are significant on their own.
+    pub significant_lines: usize,
+    /// Labels of the lines that carry the score, strongest first.
+    pub carried_by: Vec<String>,
+}
+
+/// Strength of a verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Strength {
+    /// Evidence just above the threshold.
+    Weak,
+    /// Clear evidence.
+    Clear,
+    /// Overwhelming evidence.
+    Strong,
+}
+
+/// The conclusion for a block.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Verdict {
+    /// The class.
+    pub class: FaultClass,
+    /// How strongly the evidence supports it (absent for normal and no signal).
+    pub strength: Option<Strength>,
+    /// The winning score (evidence units), 0 when none.
+    pub score: f64,
+    /// One sentence for a person.
+    pub summary: String,
+    /// The lines and facts that carry the verdict.
+    pub evidence: Vec<String>,
+}
+
+/// Scores one class from its unique lines: the sum of the evidence of its significant
+/// unique lines, less the multiplicity correction, where `line_threshold` is the evidence a
+/// single line needs (already corrected for the number of lines tested).
+pub fn score_class(class: FaultClass, lines: &[LineCheck], line_threshold: f64) -> ClassEvidence {
+    let mut own: Vec<&LineCheck> = lines
+        .iter()
+        .filter(|l| l.class == class && l.unique && l.testable)
+        .collect();
+    own.sort_by(|a, b| b.evidence.total_cmp(&a.evidence));
+    let significant: Vec<&&LineCheck> = own
+        .iter()
+        .filter(|l| l.evidence >= line_threshold)
+        .collect();
+    let score = significant
+        .iter()
+        .map(|l| l.evidence - line_threshold)
+        .sum::<f64>();
+    ClassEvidence {
+        class,
+        score,
+        significant_lines: significant.len(),
+        carried_by: significant
+            .iter()
+            .take(6)
+            .map(|l| {
+                format!(
+                    "{} at {:.2} Hz ({:+.1} dB, evidence {:.1})",
+                    l.label, l.found_hz, l.snr_db, l.evidence
+                )
+            })
+            .collect(),
+    }
+}

@@ -8,7 +8,7 @@
 //! * A first row that does not parse as numbers is a header giving the channel names;
 //!   otherwise channels are `ch0`, `ch1`…
 //! * A first column named `time_s` or `time` is a time axis: the sample rate is derived
-//!   from it, and it is not a channel. [`write`] writes such files.
+//!   from it, and it is not a channel. [`write()`] writes such files.
 //! * **FEMTO PRONOSTIA** files (six numeric columns, no header: hour, minute, second,
 //!   microsecond, horizontal and vertical acceleration) are recognised by their clock
 //!   columns: channels `horiz` and `vert`, sample rate from the time columns.
@@ -169,9 +169,10 @@ fn parse_table(text: &str) -> Result<Table, ReadErrorKind> {
     for (no, line) in lines {
         sep.split(line, &mut cells);
         if cells.len() != ncols {
+            let n = cells.len();
             return Err(ReadErrorKind::Corrupt(format!(
-                "line {no} has {} columns, but line {first_no} has {ncols}",
-                cells.len()
+                "line {no} has {n} column{}, but line {first_no} has {ncols}",
+                if n == 1 { "" } else { "s" }
             )));
         }
         for (j, (col, c)) in columns.iter_mut().zip(&cells).enumerate() {
@@ -398,4 +399,135 @@ pub fn write(
         w.write_all(line.as_bytes()).map_err(io)?;
     }
     w.flush().map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_ok(text: &str) -> Recording {
+        parse(Path::new("t.csv"), text).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn parse_err(text: &str) -> String {
+        match parse(Path::new("t.csv"), text) {
+            Ok(_) => panic!("parsed: {text:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn separators_headers_and_decimal_commas() {
+        let r = parse_ok("\"DE\",\"FE\"\r\n1,2\r\n3,4\r\n");
+        assert_eq!(r.channel_names(), ["DE", "FE"]);
+        assert_eq!(r.channels[1].samples, [2.0, 4.0]);
+        assert_eq!(r.channels[1].source, "column 2");
+        assert!(r.sample_rate_hz.is_none());
+        let r = parse_ok("a;b\n1,5;-2,25\n3;4\n");
+        assert_eq!(r.channels[0].samples, [1.5, 3.0]);
+        assert_eq!(r.channels[1].samples, [-2.25, 4.0]);
+        let r = parse_ok("1\t2\t3\n4\t5\t6\n");
+        assert_eq!(r.channel_names(), ["ch0", "ch1", "ch2"]);
+        let r = parse_ok("# comment\n\n  1.5e-3   2 \n 3  4\n");
+        assert_eq!(r.channels[0].samples, [1.5e-3, 3.0]);
+        let r = parse_ok("1,2,\n3,4,\n");
+        assert_eq!(r.channels.len(), 2);
+        let r = parse_ok("\u{feff}x\n1\n2\n");
+        assert_eq!(r.channel_names(), ["x"]);
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        let m = parse_err("a,b\n1,2\n\n3,oops\n");
+        assert!(m.contains("line 4, column 2: \"oops\""), "{m}");
+        let m = parse_err("1,2\n3\n");
+        assert!(m.contains("line 2 has 1 column, but line 1 has 2"), "{m}");
+        let m = parse_err("1,2,3\n4,,6\n");
+        assert!(m.contains("line 2, column 2: an empty cell"), "{m}");
+        assert!(parse_err("a,b\n").contains("no data rows"));
+        assert!(parse_err("").contains("no data rows"));
+        assert!(parse_err("time_s\n0\n1\n").contains("time axis"));
+    }
+
+    #[test]
+    fn time_column_gives_the_rate() {
+        let mut text = String::from("time,acc\n");
+        for i in 0..100 {
+            text.push_str(&format!("{:.6},{}\n", f64::from(i) / 12_000.0, i));
+        }
+        let r = parse_ok(&text);
+        assert_eq!(r.channel_names(), ["acc"]);
+        assert_eq!(r.channels[0].source, "column 2");
+        let rate = r.sample_rate_hz.unwrap();
+        assert_eq!(rate.value, 12_000.0);
+        assert!(rate.source.starts_with("column time"), "{}", rate.source);
+    }
+
+    #[test]
+    fn femto_layout_is_recognised() {
+        // 39.0625 µs steps written as FEMTO does: integers below 10^5, five significant
+        // digits above, and a second boundary.
+        let mut text = String::new();
+        for i in 0..2560u32 {
+            let t = 0.95 + f64::from(i) / 25_600.0;
+            let s = 39 + t.floor() as u32;
+            let us = (t.fract() * 1e6).round();
+            let us = if us < 1e5 {
+                format!("{us}")
+            } else {
+                format!("{:.4e}", us).replace('e', "e+00")
+            };
+            text.push_str(&format!(
+                "9,39,{s},{us},{},{}\n",
+                0.001 * f64::from(i),
+                -0.5
+            ));
+        }
+        let r = parse_ok(&text);
+        assert_eq!(r.channel_names(), ["horiz", "vert"]);
+        assert_eq!(r.channels[0].source, "column 5");
+        assert_eq!(r.channels[1].source, "column 6");
+        assert_eq!(r.len(), 2560);
+        assert_eq!(r.sample_rate_hz.unwrap().value, 25_600.0);
+        // Six numeric columns that are no clock: plain channels.
+        let r = parse_ok("25,1,1,1,1,1\n26,2,2,2,2,2\n");
+        assert_eq!(r.channels.len(), 6);
+    }
+
+    #[test]
+    fn rate_estimation_and_rounding() {
+        assert_eq!(round_within(25_601.26, 2.82), 25_600.0);
+        assert_eq!(round_within(12_000.000_01, 1e-5), 12_000.0);
+        assert_eq!(round_within(2_560.5, 2.5e-6), 2_560.5);
+        assert_eq!(round_within(0.333_333, 1e-4), 0.3333);
+        // One gap (a lost block) does not move the rate.
+        let mut t: Vec<f64> = (0..1000).map(|i| f64::from(i) * 1e-3).collect();
+        for x in &mut t[500..] {
+            *x += 0.25;
+        }
+        assert_eq!(rate_from_times(&t), Some(1000.0));
+        assert_eq!(rate_from_times(&[1.0, 1.0, 1.0]), None);
+        assert_eq!(rate_from_times(&[1.0]), None);
+    }
+
+    #[test]
+    fn writer_output_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.csv");
+        write(&path, 1000.0, &["x"], &[&[0.5, f32::MIN_POSITIVE, -3.25e7]]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().next(), Some("time_s,x"));
+        let r = read(&path).unwrap();
+        assert_eq!(r.channels[0].samples, [0.5, f32::MIN_POSITIVE, -3.25e7]);
+        assert_eq!(r.sample_rate_hz.unwrap().value, 1000.0);
+        let e = write(&path, 1000.0, &[" x"], &[&[0.0]]).unwrap_err();
+        assert!(matches!(e.kind, WriteErrorKind::InvalidInput(_)), "{e}");
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_text_never_panics(text in "[0-9.,;eE+\\- \\t\\nx#\"]{0,200}") {
+            let _ = parse(Path::new("p.csv"), &text);
+        }
+    }
 }

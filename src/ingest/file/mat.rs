@@ -198,7 +198,9 @@ pub enum MatValue {
 impl MatVariable {
     /// Number of elements (the product of the dimensions).
     pub fn numel(&self) -> usize {
-        self.dims.iter().product()
+        self.dims
+            .iter()
+            .fold(1usize, |acc, &d| acc.saturating_mul(d))
     }
 
     /// Dimensions for a person: `121265×1`.
@@ -1810,6 +1812,19 @@ mod tests {
             parse_variables(&w.file(&[m])),
             Err(ReadErrorKind::Corrupt(_))
         ));
+    }
+
+    #[test]
+    fn compressed_big_endian_vector() {
+        let w = BE;
+        let x = ramp(300);
+        let f = w.file(&[w.compressed(&w.double_vec("data", &x))]);
+        let r = rec("OF.mat", &f).unwrap();
+        assert_eq!(r.channel_names(), ["data"]);
+        assert_eq!(
+            r.channels[0].samples,
+            x.iter().map(|&v| v as f32).collect::<Vec<_>>()
+        );
     }
 
     #[test]

@@ -221,3 +221,84 @@ pub fn write(path: &Path, sample_rate_hz: u32, channels: &[&[f32]]) -> Result<()
     }
     writer.finalize().map_err(io)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_int(path: &Path, bits: u16, channels: u16, samples: &[i32]) {
+        let spec = hound::WavSpec {
+            channels,
+            sample_rate: 12_000,
+            bits_per_sample: bits,
+            sample_format: hound::SampleFormat::Int,
+        };
+        let mut w = hound::WavWriter::create(path, spec).unwrap();
+        for &s in samples {
+            match bits {
+                8 => w.write_sample(s as i8).unwrap(),
+                16 => w.write_sample(s as i16).unwrap(),
+                _ => w.write_sample(s).unwrap(),
+            }
+        }
+        w.finalize().unwrap();
+    }
+
+    #[test]
+    fn integer_pcm_is_scaled_to_unit_range() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases: [(u16, [i32; 4], [f32; 4]); 4] = [
+            (8, [-128, 64, 127, 0], [-1.0, 0.5, 127.0 / 128.0, 0.0]),
+            (16, [-32768, 16384, -1, 0], [-1.0, 0.5, -1.0 / 32768.0, 0.0]),
+            (
+                24,
+                [-8_388_608, 4_194_304, 1, 0],
+                [-1.0, 0.5, 1.0 / 8_388_608.0, 0.0],
+            ),
+            (
+                32,
+                [i32::MIN, 1 << 30, 0, -(1 << 29)],
+                [-1.0, 0.5, 0.0, -0.25],
+            ),
+        ];
+        for (bits, samples, want) in cases {
+            let path = dir.path().join(format!("i{bits}.wav"));
+            write_int(&path, bits, 2, &samples);
+            let r = read(&path).unwrap();
+            assert_eq!(r.channel_names(), ["ch0", "ch1"], "{bits} bit");
+            assert_eq!(r.channels[0].samples, [want[0], want[2]], "{bits} bit");
+            assert_eq!(r.channels[1].samples, [want[1], want[3]], "{bits} bit");
+            assert_eq!(r.sample_rate_hz.as_ref().unwrap().value, 12_000.0);
+        }
+    }
+
+    #[test]
+    fn three_channels_deinterleave() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("three.wav");
+        let (a, b, c) = ([1.0f32, 2.0], [3.0f32, 4.0], [5.0f32, 6.0]);
+        write(&path, 100, &[&a, &b, &c]).unwrap();
+        let r = read(&path).unwrap();
+        assert_eq!(r.channel_names(), ["ch0", "ch1", "ch2"]);
+        assert_eq!(r.channels[2].samples, c);
+        assert_eq!(r.channels[1].source, "WAV channel 1");
+    }
+
+    #[test]
+    fn empty_and_foreign_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.wav");
+        write(&path, 100, &[&[]]).unwrap();
+        let e = read(&path).unwrap_err();
+        assert!(matches!(e.kind, ReadErrorKind::NoSignal(_)), "{e}");
+        let path = dir.path().join("text.wav");
+        std::fs::write(
+            &path,
+            b"this is no RIFF file, just some text to fill 44 bytes",
+        )
+        .unwrap();
+        let e = read(&path).unwrap_err();
+        assert!(matches!(e.kind, ReadErrorKind::Corrupt(_)), "{e}");
+        assert!(e.to_string().contains("text.wav"));
+    }
+}

@@ -589,7 +589,15 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
         let peaks: Vec<String> = b
             .top_peaks
             .iter()
-            .map(|(hz, db)| format!("{hz:.1} Hz ({:.2}x, {db:+.0} dB)", hz / r.shaft_hz))
+            .map(|p| {
+                format!(
+                    "{:.1} Hz ({:.2}x, {:+.0} dB, ev {:.0})",
+                    p.hz,
+                    p.hz / r.shaft_hz,
+                    p.snr_db,
+                    p.evidence
+                )
+            })
             .collect();
         let _ = writeln!(s, "peaks     {}", peaks.join(", "));
         let _ = writeln!(
@@ -622,7 +630,13 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             b.top_peaks
                 .iter()
                 .take(5)
-                .map(|(hz, db)| format!("{hz:.1} Hz ({:.2}x, {db:+.0} dB)", hz / r.shaft_hz))
+                .map(|p| format!(
+                    "{:.1} Hz ({:.2}x, {:+.0} dB, ev {:.0})",
+                    p.hz,
+                    p.hz / r.shaft_hz,
+                    p.snr_db,
+                    p.evidence
+                ))
                 .collect::<Vec<_>>()
                 .join(", ")
         );

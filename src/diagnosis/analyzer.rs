@@ -3,8 +3,9 @@
 //! [`Analyzer`] keeps its FFT plans and buffers, so one per thread analyses window after
 //! window without planning again.
 
+use super::evidence::{evidence, mean_from_median};
 use super::lines::{LineCheck, SearchSettings, check_lines};
-use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, score_class};
+use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
 use crate::bearing::{BearingGeometry, DefectFrequencies};
 use crate::dsp::envelope::{SesScratch, ses, whiten};
 use crate::dsp::kurtogram::{Kurtogram, kurtogram, levels};
@@ -25,7 +26,8 @@ pub struct Settings {
     /// A fixed demodulation band, Hz, instead of the kurtogram's choice.
     pub fixed_band_hz: Option<(f64, f64)>,
     /// Family-wise false-alarm probability for calling a line significant, before the
-    /// correction for the number of lines and bands tried (default 0.01).
+    /// correction for the number of lines and bands tried (default 0.001: a monitor that
+    /// cries wolf once in a thousand healthy windows).
     pub false_alarm: f64,
     /// Velocity band of ISO 20816, Hz.
     pub velocity_band_hz: (f64, f64),
@@ -38,7 +40,7 @@ impl Default for Settings {
             harmonics: 3,
             kurtogram_max_level: 6,
             fixed_band_hz: None,
-            false_alarm: 0.01,
+            false_alarm: 0.001,
             velocity_band_hz: (10.0, 1000.0),
         }
     }
@@ -55,9 +57,8 @@ pub struct BandResult {
     pub ses: EnvelopeSpectrum,
     /// Every line tested in it.
     pub lines: Vec<LineCheck>,
-    /// The strongest peaks of its SES up to the widest family, whatever explains them:
-    /// (frequency Hz, power over the local median in dB).
-    pub top_peaks: Vec<(f64, f64)>,
+    /// The strongest peaks of its SES up to the widest family, whatever explains them.
+    pub top_peaks: Vec<SesPeak>,
     /// The evidence per defect class.
     pub classes: Vec<ClassEvidence>,
 }
@@ -236,23 +237,7 @@ impl Analyzer {
             );
             let lines = check_lines(&spectrum, &frequencies, &search, &mut self.median_scratch);
             tested += lines.iter().filter(|l| l.testable).count();
-            let limit = (min_band / (spectrum.df_hz * 1.1)) as usize;
-            let upto = &spectrum.power[..limit.min(spectrum.power.len())];
-            let top_peaks = local_maxima(upto, 4.0, 40, 10)
-                .iter()
-                .map(|p| {
-                    (
-                        p.position * spectrum.df_hz,
-                        10.0 * (p.height
-                            / f64::from(median(
-                                &upto[p.bin.saturating_sub(40)..(p.bin + 40).min(upto.len())],
-                                &mut self.median_scratch,
-                            ))
-                            .max(1e-30))
-                        .log10(),
-                    )
-                })
-                .collect();
+            let top_peaks = strongest_peaks(&spectrum, min_band / 1.1, &mut self.median_scratch);
             bands.push(BandResult {
                 role,
                 ses: spectrum,
@@ -265,20 +250,118 @@ impl Analyzer {
         // band, stays below the family-wise false-alarm probability.
         let threshold = -(self.settings.false_alarm / tested.max(1) as f64).log10();
         for b in &mut bands {
+            let df = b.ses.df_hz;
+            // A bearing line that sits on a significant shaft harmonic proves nothing
+            // about the bearing.
+            let shaft: Vec<f64> = b
+                .lines
+                .iter()
+                .filter(|l| l.class == FaultClass::Normal && l.evidence >= threshold)
+                .map(|l| l.found_hz)
+                .collect();
+            let on_shaft = |l: &LineCheck| {
+                shaft
+                    .iter()
+                    .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
+            };
             b.classes = FaultClass::DEFECTS
                 .iter()
-                .map(|&c| score_class(c, &b.lines, threshold))
+                .map(|&c| score_class(c, &b.lines, threshold, &on_shaft))
                 .collect();
         }
         report.line_threshold = threshold;
         report.bands = bands;
-        decide(&mut report);
+        let peak_threshold =
+            -(self.settings.false_alarm / report.bands.len().max(1) as f64).log10();
+        decide(&mut report, peak_threshold);
         report
     }
 }
 
+/// A peak of an envelope spectrum, tested against its local floor as if it were the
+/// only line looked for in the whole range (so its evidence is corrected for every bin).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct SesPeak {
+    /// Frequency, Hz.
+    pub hz: f64,
+    /// Power over the local floor, dB.
+    pub snr_db: f64,
+    /// −log10 of the probability that the floor makes such a peak anywhere in the range.
+    pub evidence: f64,
+}
+
+/// The ten strongest local maxima of `ses` below `max_hz`, with their evidence.
+fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) -> Vec<SesPeak> {
+    let limit = ((max_hz / ses.df_hz) as usize).min(ses.power.len());
+    let upto = &ses.power[..limit];
+    let first = 4usize; // below this the mean removal shapes the SES
+    local_maxima(upto, 3.0, 40, 10)
+        .iter()
+        .filter(|p| p.bin >= first)
+        .filter_map(|p| {
+            let lo = p.bin.saturating_sub(40).max(first);
+            let hi = (p.bin + 41).min(upto.len());
+            let m = f64::from(median(&upto[lo..hi], scratch));
+            if m <= 0.0 {
+                return None;
+            }
+            let ratio = p.height / mean_from_median(m, ses.dof);
+            Some(SesPeak {
+                hz: p.position * ses.df_hz,
+                snr_db: 10.0 * ratio.max(1e-12).log10(),
+                evidence: evidence(ratio, ses.dof, limit.saturating_sub(first).max(1)),
+            })
+        })
+        .collect()
+}
+
+/// How close two lines must be to be the same line: two bins, or 0.3 % of the frequency.
+fn near(df: f64, hz: f64) -> f64 {
+    (2.0 * df).max(0.003 * hz)
+}
+
+/// The significant SES peaks of band `bi` that nothing accounts for: not a shaft harmonic,
+/// not a significant line of any class, not in `comb`.
+fn unexplained(report: &Report, bi: usize, comb: &[f64], peak_threshold: f64) -> Vec<SesPeak> {
+    let b = &report.bands[bi];
+    let df = b.ses.df_hz;
+    let fr = report.shaft_hz;
+    b.top_peaks
+        .iter()
+        .filter(|p| p.evidence >= peak_threshold)
+        .filter(|p| {
+            let k = (p.hz / fr).round().max(1.0);
+            let on_shaft = (p.hz - k * fr).abs() <= near(df, p.hz);
+            let on_line = b.lines.iter().any(|l| {
+                l.testable
+                    && l.evidence >= report.line_threshold
+                    && (l.found_hz - p.hz).abs() <= near(df, p.hz)
+            });
+            let on_comb = comb.iter().any(|&hz| (hz - p.hz).abs() <= near(df, p.hz));
+            !(on_shaft || on_line || on_comb)
+        })
+        .copied()
+        .collect()
+}
+
+fn describe_peaks(peaks: &[SesPeak], fr: f64) -> String {
+    peaks
+        .iter()
+        .take(3)
+        .map(|p| {
+            format!(
+                "{:.1} Hz ({:.2}x shaft, {:+.1} dB)",
+                p.hz,
+                p.hz / fr,
+                p.snr_db
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Picks the class and the band that carries it.
-fn decide(report: &mut Report) {
+fn decide(report: &mut Report, peak_threshold: f64) {
     let mut best: Option<(usize, &ClassEvidence)> = None;
     for (i, b) in report.bands.iter().enumerate() {
         for c in &b.classes {
@@ -290,6 +373,39 @@ fn decide(report: &mut Report) {
     let stats = report.stats;
     let Some((band_index, top)) = best.filter(|(_, e)| e.score > 0.0) else {
         report.chosen = Some(0);
+        let fr = report.shaft_hz;
+        let strays: Vec<(usize, Vec<SesPeak>)> = (0..report.bands.len())
+            .map(|i| (i, unexplained(report, i, &[], peak_threshold)))
+            .filter(|(_, v)| !v.is_empty())
+            .collect();
+        if let Some((i, peaks)) = strays
+            .into_iter()
+            .max_by(|a, b| a.1[0].evidence.total_cmp(&b.1[0].evidence))
+        {
+            report.chosen = Some(i);
+            report.verdict = Verdict {
+                class: FaultClass::Unclassified,
+                strength: None,
+                score: 0.0,
+                summary: format!(
+                    "abnormal, no defect family: envelope lines at {} match no defect frequency of the bearing nor the shaft speed (check the bearing, the speed, or another source)",
+                    describe_peaks(&peaks, fr)
+                ),
+                evidence: peaks
+                    .iter()
+                    .map(|p| {
+                        format!(
+                            "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
+                            p.hz,
+                            p.hz / fr,
+                            p.snr_db,
+                            p.evidence
+                        )
+                    })
+                    .collect(),
+            };
+            return;
+        }
         let sk = report
             .kurtogram
             .as_ref()
@@ -328,13 +444,72 @@ fn decide(report: &mut Report) {
     };
     let top = top.clone();
     report.chosen = Some(band_index);
-    // The runner-up class in the same band.
-    let runner = report.bands[band_index]
-        .classes
-        .iter()
-        .filter(|c| c.class != top.class)
-        .max_by(|a, b| a.score.total_cmp(&b.score))
-        .cloned();
+    // The runner-up class in the same band, counting only the lines that the winner's
+    // fault does not explain (its carriers with their modulation sidebands).
+    let runner = {
+        let b = &report.bands[band_index];
+        let df = b.ses.df_hz;
+        let f = &report.frequencies;
+        let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
+        let shaft: Vec<f64> = b
+            .lines
+            .iter()
+            .filter(|l| l.class == FaultClass::Normal && l.evidence >= report.line_threshold)
+            .map(|l| l.found_hz)
+            .collect();
+        let explained = |l: &LineCheck| {
+            comb.iter()
+                .chain(shaft.iter())
+                .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
+        };
+        FaultClass::DEFECTS
+            .iter()
+            .filter(|&&c| c != top.class)
+            .map(|&c| score_class(c, &b.lines, report.line_threshold, &explained))
+            .max_by(|a, b| a.score.total_cmp(&b.score))
+    };
+    {
+        let b = &report.bands[band_index];
+        let f = &report.frequencies;
+        let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
+        let strays = unexplained(report, band_index, &comb, peak_threshold);
+        let best_line = b
+            .lines
+            .iter()
+            .filter(|l| l.class == top.class && l.testable)
+            .map(|l| l.evidence)
+            .fold(0.0, f64::max);
+        if let Some(p) = strays.first().filter(|p| p.evidence > best_line) {
+            let fr = f.shaft_hz;
+            report.verdict = Verdict {
+                class: FaultClass::Unclassified,
+                strength: None,
+                score: top.score,
+                summary: format!(
+                    "abnormal, no defect family: {} lines are present (score {:.1}), but a stronger envelope line at {:.1} Hz ({:.2}x shaft) matches no defect frequency",
+                    top.class,
+                    top.score,
+                    p.hz,
+                    p.hz / fr
+                ),
+                evidence: top
+                    .carried_by
+                    .iter()
+                    .cloned()
+                    .chain(strays.iter().map(|p| {
+                        format!(
+                            "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
+                            p.hz,
+                            p.hz / fr,
+                            p.snr_db,
+                            p.evidence
+                        )
+                    }))
+                    .collect(),
+            };
+            return;
+        }
+    }
     let strength = if top.score > 30.0 {
         Strength::Strong
     } else if top.score > 6.0 {
@@ -349,7 +524,7 @@ fn decide(report: &mut Report) {
         band.lo_hz, band.hi_hz, report.bands[band_index].role, band.kurtosis
     ));
     if let Some(r) = &runner {
-        if r.score > 0.5 * top.score {
+        if r.score > 0.25 * top.score {
             report.verdict = Verdict {
                 class: FaultClass::Unclassified,
                 strength: None,

@@ -16,7 +16,7 @@ use super::evidence::{evidence, mean_from_median};
 use super::verdict::FaultClass;
 use crate::bearing::{DefectFrequencies, Family};
 use crate::dsp::EnvelopeSpectrum;
-use crate::dsp::peaks::{max_in_range, median};
+use crate::dsp::peaks::{interpolate, median};
 
 /// What a tested line is.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -109,6 +109,9 @@ pub struct LineCheck {
     /// False when the line lies outside what the spectrum can resolve (too close to 0 Hz
     /// or beyond the band's envelope range); such a line carries no evidence.
     pub testable: bool,
+    /// For a sideband: whether its carrier was found. A sideband without its carrier
+    /// proves nothing by itself and does not count.
+    pub carrier_found: bool,
 }
 
 /// How lines are searched.
@@ -120,129 +123,221 @@ pub struct SearchSettings {
     pub harmonics: u32,
 }
 
-/// A line to test: what, for which class, where, how wide.
-#[derive(Debug, Clone, Copy)]
-struct Planned {
-    kind: LineKind,
-    class: FaultClass,
-    expected_hz: f64,
-    tolerance_hz: f64,
+/// Evidence at which a fundamental is taken as found, so that its harmonics and
+/// sidebands are looked for where it actually is rather than where the kinematics put it.
+const ANCHOR_EVIDENCE: f64 = 3.0;
+
+/// The outcome of one search window.
+struct Window {
+    found_hz: f64,
+    snr_db: f64,
+    evidence: f64,
+    testable: bool,
 }
 
-fn plan_lines(f: &DefectFrequencies, s: &SearchSettings, df: f64) -> Vec<Planned> {
-    let mut out = Vec::new();
-    let fr = f.shaft_hz;
-    let carrier_tol = |hz: f64| (s.slip * hz).max(1.5 * df);
-    let side_tol = |hz: f64| (s.slip * hz).max(1.5 * df);
-    let carrier = |out: &mut Vec<Planned>, family: Family, class: FaultClass, h: u32| {
-        let hz = f.of(family) * f64::from(h);
-        out.push(Planned {
-            kind: LineKind::Harmonic { family, h },
-            class,
-            expected_hz: hz,
-            tolerance_hz: carrier_tol(hz),
-        });
+/// Tests the window `centre ± tol` (Hz). The window's maximum counts only if it is a
+/// peak of the window: when it sits on an edge with a higher bin just outside, the line
+/// is outside the window (its skirt leaks in) and the best interior peak is taken instead.
+fn test_window(
+    ses: &EnvelopeSpectrum,
+    centre: f64,
+    tol: f64,
+    max_hz: f64,
+    scratch: &mut Vec<f32>,
+) -> Window {
+    let df = ses.df_hz;
+    let lo_hz = centre - tol;
+    let hi_hz = centre + tol;
+    let mut w = Window {
+        found_hz: centre,
+        snr_db: 0.0,
+        evidence: 0.0,
+        testable: lo_hz > 3.0 * df && hi_hz < 0.9 * max_hz,
     };
-    for h in 1..=s.harmonics + 1 {
-        carrier(&mut out, Family::Bpfo, FaultClass::OuterRace, h);
+    if !w.testable {
+        return w;
     }
-    for h in 1..=s.harmonics {
-        carrier(&mut out, Family::Bpfi, FaultClass::InnerRace, h);
-        for side in [-1, 1] {
-            let hz = f.bpfi_hz * f64::from(h) + f64::from(side) * fr;
-            out.push(Planned {
-                kind: LineKind::Sideband {
-                    family: Family::Bpfi,
-                    h,
-                    side,
-                    modulation: None,
-                },
-                class: FaultClass::InnerRace,
-                expected_hz: hz,
-                tolerance_hz: side_tol(f.bpfi_hz * f64::from(h)),
-            });
+    let p = &ses.power;
+    let lo = ((lo_hz / df).floor() as usize).max(1);
+    let hi = ((hi_hz / df).ceil() as usize).min(p.len() - 2);
+    if hi < lo {
+        return w;
+    }
+    let is_peak = |k: usize| p[k] >= p[k - 1] && p[k] >= p[k + 1];
+    let mut best: Option<usize> = None;
+    for k in lo..=hi {
+        if is_peak(k) && best.is_none_or(|b| p[k] > p[b]) {
+            best = Some(k);
         }
     }
-    carrier(&mut out, Family::Bsf, FaultClass::Ball, 1);
-    for h in 1..=s.harmonics {
-        carrier(&mut out, Family::TwoBsf, FaultClass::Ball, h);
-        for side in [-1, 1] {
-            let hz = f.of(Family::TwoBsf) * f64::from(h) + f64::from(side) * f.ftf_hz;
-            out.push(Planned {
-                kind: LineKind::Sideband {
-                    family: Family::TwoBsf,
-                    h,
-                    side,
-                    modulation: Some(Family::Ftf),
-                },
-                class: FaultClass::Ball,
-                expected_hz: hz,
-                tolerance_hz: side_tol(f.of(Family::TwoBsf) * f64::from(h)),
-            });
-        }
+    let Some(k) = best else {
+        return w;
+    };
+    let peak = interpolate(p, k);
+    // An edge peak whose interpolated top lies outside the window belongs outside.
+    let pos_hz = peak.position * df;
+    if pos_hz < lo_hz - 0.25 * df || pos_hz > hi_hz + 0.25 * df {
+        return w;
     }
-    for h in 1..=s.harmonics {
-        carrier(&mut out, Family::Ftf, FaultClass::Cage, h);
+    let floor = local_floor(ses, lo, hi, centre, scratch);
+    if floor > 0.0 {
+        let ratio = peak.height.max(0.0) / floor;
+        w.found_hz = peak.position * df;
+        w.snr_db = 10.0 * ratio.max(1e-12).log10();
+        w.evidence = evidence(ratio, ses.dof, hi + 1 - lo);
     }
-    for h in 1..=2 * s.harmonics + 4 {
-        let hz = fr * f64::from(h);
-        out.push(Planned {
-            kind: LineKind::Shaft { h },
-            class: FaultClass::Normal,
-            expected_hz: hz,
-            tolerance_hz: (0.005 * hz).max(1.5 * df),
-        });
-    }
-    out
+    w
 }
 
-/// Tests every line of every class in `ses`.
+/// Tests every line of every class in `ses`. A family's fundamental is searched within
+/// the slip tolerance; once found, its harmonics are searched at multiples of where it was
+/// found and its sidebands at the found carriers ± the modulation, in narrow windows
+/// (slip moves a whole family together, it does not scatter its lines).
 pub fn check_lines(
     ses: &EnvelopeSpectrum,
-    freqs: &DefectFrequencies,
+    f: &DefectFrequencies,
     settings: &SearchSettings,
     scratch: &mut Vec<f32>,
 ) -> Vec<LineCheck> {
     let df = ses.df_hz;
-    let planned = plan_lines(freqs, settings, df);
     let max_hz = ses.max_hz().min(ses.band.width_hz());
-    let mut out: Vec<LineCheck> = Vec::with_capacity(planned.len());
-    for (i, p) in planned.iter().enumerate() {
-        let unique = p.class == FaultClass::Normal
-            || planned.iter().enumerate().all(|(j, q)| {
-                j == i
-                    || q.class == p.class
-                    || (p.expected_hz - q.expected_hz).abs() > p.tolerance_hz + q.tolerance_hz
-            });
-        let lo_hz = p.expected_hz - p.tolerance_hz;
-        let hi_hz = p.expected_hz + p.tolerance_hz;
-        let testable = lo_hz > 3.0 * df && hi_hz < 0.9 * max_hz;
-        let mut check = LineCheck {
-            kind: p.kind,
-            label: p.kind.label(),
-            class: p.class,
-            expected_hz: p.expected_hz,
-            tolerance_hz: p.tolerance_hz,
-            found_hz: p.expected_hz,
-            snr_db: 0.0,
-            evidence: 0.0,
-            unique,
-            testable,
+    let narrow = |hz: f64| (1.5 * df).max(0.003 * hz);
+    let mut out: Vec<LineCheck> = Vec::with_capacity(64);
+    let push = |out: &mut Vec<LineCheck>,
+                kind: LineKind,
+                class: FaultClass,
+                expected: f64,
+                centre: f64,
+                tol: f64,
+                carrier_found: bool,
+                scratch: &mut Vec<f32>|
+     -> LineCheck {
+        let w = test_window(ses, centre, tol, max_hz, scratch);
+        let check = LineCheck {
+            kind,
+            label: kind.label(),
+            class,
+            expected_hz: expected,
+            tolerance_hz: tol,
+            found_hz: w.found_hz,
+            snr_db: w.snr_db,
+            evidence: w.evidence,
+            unique: true,
+            testable: w.testable,
+            carrier_found,
         };
-        if testable {
-            let lo = (lo_hz / df).floor() as usize;
-            let hi = (hi_hz / df).ceil() as usize;
-            if let Some(peak) = max_in_range(&ses.power, lo, hi) {
-                let floor = local_floor(ses, lo, hi, p.expected_hz, scratch);
-                if floor > 0.0 {
-                    let ratio = peak.height.max(0.0) / floor;
-                    check.found_hz = peak.position * df;
-                    check.snr_db = 10.0 * ratio.max(1e-12).log10();
-                    check.evidence = evidence(ratio, ses.dof, hi + 1 - lo);
+        out.push(check.clone());
+        check
+    };
+    // (family, class, harmonics, sideband modulation)
+    let h = settings.harmonics;
+    let families: [(Family, FaultClass, u32, Option<(Option<Family>, f64)>); 5] = [
+        (Family::Bpfo, FaultClass::OuterRace, h + 1, None),
+        (
+            Family::Bpfi,
+            FaultClass::InnerRace,
+            h,
+            Some((None, f.shaft_hz)),
+        ),
+        (
+            Family::TwoBsf,
+            FaultClass::Ball,
+            h,
+            Some((Some(Family::Ftf), f.ftf_hz)),
+        ),
+        (Family::Bsf, FaultClass::Ball, 1, None),
+        (Family::Ftf, FaultClass::Ball, h, None),
+    ];
+    for (family, class, harmonics, modulation) in families {
+        let base = f.of(family);
+        let mut anchor: Option<f64> = None;
+        for k in 1..=harmonics {
+            let expected = base * f64::from(k);
+            let (centre, tol) = match anchor {
+                Some(f1) => (f1 * f64::from(k), narrow(f1 * f64::from(k))),
+                None => (expected, (settings.slip * expected).max(1.5 * df)),
+            };
+            let carrier = push(
+                &mut out,
+                LineKind::Harmonic { family, h: k },
+                class,
+                expected,
+                centre,
+                tol,
+                true,
+                scratch,
+            );
+            if k == 1 && carrier.evidence >= ANCHOR_EVIDENCE {
+                anchor = Some(carrier.found_hz);
+            }
+            if let Some((mod_family, mod_hz)) = modulation {
+                let carrier_found = carrier.evidence >= ANCHOR_EVIDENCE;
+                for side in [-1i32, 1] {
+                    let exp_sb = expected + f64::from(side) * mod_hz;
+                    let (c, t) = if carrier_found {
+                        (
+                            carrier.found_hz + f64::from(side) * mod_hz,
+                            narrow(carrier.found_hz),
+                        )
+                    } else {
+                        (centre + f64::from(side) * mod_hz, tol)
+                    };
+                    push(
+                        &mut out,
+                        LineKind::Sideband {
+                            family,
+                            h: k,
+                            side,
+                            modulation: mod_family,
+                        },
+                        class,
+                        exp_sb,
+                        c,
+                        t,
+                        carrier_found,
+                        scratch,
+                    );
                 }
             }
         }
-        out.push(check);
+    }
+    // Shaft harmonics over the whole range the families reach: looseness makes many.
+    let reach = [
+        f64::from(h + 1) * f.bpfo_hz,
+        f64::from(h) * f.bpfi_hz + f.shaft_hz,
+        f64::from(h) * f.of(Family::TwoBsf) + f.ftf_hz,
+    ]
+    .iter()
+    .cloned()
+    .fold(0.0, f64::max);
+    let top = (reach / f.shaft_hz).ceil() as u32 + 1;
+    for k in 1..=top {
+        let hz = f.shaft_hz * f64::from(k);
+        push(
+            &mut out,
+            LineKind::Shaft { h: k },
+            FaultClass::Normal,
+            hz,
+            hz,
+            narrow(hz),
+            true,
+            scratch,
+        );
+    }
+    // Mark the lines whose windows overlap a window of another class.
+    let windows: Vec<(FaultClass, f64, f64)> = out
+        .iter()
+        .map(|l| (l.class, l.expected_hz, l.tolerance_hz))
+        .collect();
+    for l in out.iter_mut() {
+        if l.class == FaultClass::Normal {
+            continue;
+        }
+        l.unique = windows.iter().all(|&(c, hz, tol)| {
+            c == l.class
+                || c == FaultClass::Normal
+                || (l.expected_hz - hz).abs() > l.tolerance_hz + tol
+        });
     }
     out
 }
@@ -281,32 +376,97 @@ fn local_floor(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bearing::Catalogue;
+    use crate::dsp::Band;
+
+    fn spectrum_with_lines(df: f64, n: usize, lines: &[(f64, f32)]) -> EnvelopeSpectrum {
+        let mut power = vec![1.0f32; n];
+        // A deterministic, noise-like floor.
+        let mut rng = crate::dsp::test_util::Lcg::new(3);
+        for p in power.iter_mut() {
+            *p = (0.5 + rng.uniform()) as f32;
+        }
+        for &(hz, a) in lines {
+            let k = (hz / df).round() as usize;
+            power[k] += a;
+            power[k - 1] += 0.3 * a;
+            power[k + 1] += 0.3 * a;
+        }
+        EnvelopeSpectrum {
+            band: Band {
+                lo_hz: 0.0,
+                hi_hz: n as f64 * df * 2.0,
+                level: 0.0,
+                kurtosis: 0.0,
+            },
+            df_hz: df,
+            power,
+            segments: 20,
+            dof: 38.0,
+        }
+    }
 
     #[test]
-    fn overlapping_families_of_the_6205_are_not_unique() {
-        let b = Catalogue::builtin();
+    fn an_inner_race_family_is_found_with_its_sidebands() {
+        let b = crate::bearing::Catalogue::builtin();
         let f = b.get("cwru-6205").unwrap().frequencies_at_rpm(1797.0);
+        // BPFI slipped by 1 %, with harmonics and 1x sidebands.
+        let bpfi = f.bpfi_hz * 0.99;
+        let lines: Vec<(f64, f32)> = (1..=3)
+            .flat_map(|h| {
+                let c = bpfi * h as f64;
+                [(c, 20.0), (c - f.shaft_hz, 6.0), (c + f.shaft_hz, 6.0)]
+            })
+            .collect();
+        let ses = spectrum_with_lines(0.73, 4000, &lines);
         let s = SearchSettings {
             slip: 0.02,
             harmonics: 3,
         };
-        let p = plan_lines(&f, &s, 0.7);
-        let find = |label: &str| p.iter().find(|l| l.kind.label() == label).unwrap();
+        let checks = check_lines(&ses, &f, &s, &mut Vec::new());
+        for label in [
+            "BPFI",
+            "2xBPFI",
+            "3xBPFI",
+            "BPFI-1x",
+            "BPFI+1x",
+            "3xBPFI+1x",
+        ] {
+            let l = checks.iter().find(|l| l.label == label).unwrap();
+            assert!(l.evidence > 10.0, "{label}: {}", l.evidence);
+        }
+        let bpfo = checks.iter().find(|l| l.label == "BPFO").unwrap();
+        assert!(bpfo.evidence < 3.0, "BPFO {}", bpfo.evidence);
+    }
+
+    #[test]
+    fn a_line_just_outside_the_window_does_not_count() {
+        let b = crate::bearing::Catalogue::builtin();
+        let f = b.get("cwru-6205").unwrap().frequencies_at_rpm(1797.0);
+        // A strong line 3 % above BPFO: its skirt reaches the window, it is not BPFO.
+        let ses = spectrum_with_lines(0.73, 4000, &[(f.bpfo_hz * 1.03, 200.0)]);
+        let s = SearchSettings {
+            slip: 0.02,
+            harmonics: 3,
+        };
+        let checks = check_lines(&ses, &f, &s, &mut Vec::new());
+        let bpfo = checks.iter().find(|l| l.label == "BPFO").unwrap();
+        assert!(bpfo.evidence < 3.0, "BPFO {}", bpfo.evidence);
+    }
+
+    #[test]
+    fn overlapping_families_of_the_6205_are_marked_shared() {
+        let b = crate::bearing::Catalogue::builtin();
+        let f = b.get("cwru-6205").unwrap().frequencies_at_rpm(1797.0);
+        let ses = spectrum_with_lines(0.73, 4000, &[]);
+        let s = SearchSettings {
+            slip: 0.02,
+            harmonics: 3,
+        };
+        let checks = check_lines(&ses, &f, &s, &mut Vec::new());
         // 3xBPFO (10.75x) and 2xBPFI (10.83x) lie within each other's slip windows.
-        let a = find("3xBPFO");
-        let b2 = find("2xBPFI");
-        assert!((a.expected_hz - b2.expected_hz).abs() < a.tolerance_hz + b2.tolerance_hz);
-        assert_eq!(
-            LineKind::Sideband {
-                family: Family::Bpfi,
-                h: 1,
-                side: -1,
-                modulation: None
-            }
-            .label(),
-            "BPFI-1x"
-        );
+        assert!(!checks.iter().find(|l| l.label == "3xBPFO").unwrap().unique);
+        assert!(!checks.iter().find(|l| l.label == "2xBPFI").unwrap().unique);
+        assert!(checks.iter().find(|l| l.label == "BPFI").unwrap().unique);
         assert_eq!(
             LineKind::Sideband {
                 family: Family::TwoBsf,

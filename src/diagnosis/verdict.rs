@@ -2,7 +2,7 @@
 //! carry it — or an honest "unclassified" when the signal is abnormal but no defect
 //! family explains it.
 
-use super::lines::LineCheck;
+use super::lines::{LineCheck, LineKind};
 
 /// Fault classes, plus the two outcomes that are not a bearing class.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -108,28 +108,44 @@ pub struct Verdict {
     pub evidence: Vec<String>,
 }
 
-/// Scores one class from its unique lines: the sum of the evidence of its significant
-/// unique lines, less the multiplicity correction, where `line_threshold` is the evidence a
-/// single line needs (already corrected for the number of lines tested).
-pub fn score_class(class: FaultClass, lines: &[LineCheck], line_threshold: f64) -> ClassEvidence {
+/// Scores one class: the sum, over its significant lines that `explained` does not
+/// attribute to something else, of the evidence above `line_threshold` (the evidence a
+/// single line needs, already corrected for the number of lines tested). Sidebands count
+/// only beside a carrier that was found, and a class scores only when it shows a family:
+/// a fundamental (the first harmonic of one of its families), or two carriers.
+pub fn score_class(
+    class: FaultClass,
+    lines: &[LineCheck],
+    line_threshold: f64,
+    explained: &dyn Fn(&LineCheck) -> bool,
+) -> ClassEvidence {
     let mut own: Vec<&LineCheck> = lines
         .iter()
-        .filter(|l| l.class == class && l.unique && l.testable)
+        .filter(|l| {
+            l.class == class
+                && l.testable
+                && l.carrier_found
+                && l.evidence >= line_threshold
+                && !explained(l)
+        })
         .collect();
     own.sort_by(|a, b| b.evidence.total_cmp(&a.evidence));
-    let significant: Vec<&&LineCheck> = own
+    let carriers = own
         .iter()
-        .filter(|l| l.evidence >= line_threshold)
-        .collect();
-    let score = significant
+        .filter(|l| matches!(l.kind, LineKind::Harmonic { .. }))
+        .count();
+    let fundamental = own
         .iter()
-        .map(|l| l.evidence - line_threshold)
-        .sum::<f64>();
+        .any(|l| matches!(l.kind, LineKind::Harmonic { h: 1, .. }));
+    if !(fundamental || carriers >= 2) {
+        own.clear();
+    }
+    let score = own.iter().map(|l| l.evidence - line_threshold).sum::<f64>();
     ClassEvidence {
         class,
         score,
-        significant_lines: significant.len(),
-        carried_by: significant
+        significant_lines: own.len(),
+        carried_by: own
             .iter()
             .take(6)
             .map(|l| {
@@ -140,4 +156,27 @@ pub fn score_class(class: FaultClass, lines: &[LineCheck], line_threshold: f64) 
             })
             .collect(),
     }
+}
+
+/// The frequencies a class's fault explains in an envelope spectrum: its carriers where
+/// they were found (or expected), each with modulation sidebands at ±1…±4 times the shaft
+/// speed (an impulsive modulation, such as looseness adds, makes many) and ±1, ±2 times
+/// FTF, and its sidebands where they were found.
+pub fn comb_of(class: FaultClass, lines: &[LineCheck], shaft_hz: f64, ftf_hz: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    for l in lines.iter().filter(|l| l.class == class && l.testable) {
+        out.push(l.found_hz);
+        if let LineKind::Harmonic { .. } = l.kind {
+            for k in 1..=4 {
+                let k = f64::from(k);
+                out.push(l.found_hz + k * shaft_hz);
+                out.push((l.found_hz - k * shaft_hz).abs());
+                if k <= 2.0 {
+                    out.push(l.found_hz + k * ftf_hz);
+                    out.push((l.found_hz - k * ftf_hz).abs());
+                }
+            }
+        }
+    }
+    out
 }

@@ -6,7 +6,8 @@
 //! Antoni computes the tree with a cascade of quasi-analytic filters. Here each band is
 //! taken from the whitened spectrum of [`super::envelope::whiten`] (the same spectrum the
 //! SES uses, so the block is transformed once): the band's bins, inverse-transformed, are
-//! its complex envelope z, and SK = ⟨|z|⁴⟩/⟨|z|²⟩² − 2.
+//! its complex envelope z, and SK = ⟨|z|⁴⟩/⟨|z|²⟩² − 2, taken as the median over eight
+//! sub-blocks so that one isolated spike cannot win the kurtogram.
 //! SK is 0 for Gaussian noise and grows with impulsiveness. The caller bounds the tree by
 //! the narrowest band that can still show a defect family with its sidebands.
 
@@ -73,11 +74,46 @@ pub fn levels(fs_hz: f64, min_width_hz: f64, max_level: u32) -> Vec<(f64, usize)
     out
 }
 
-/// Computes the kurtogram of the whitened segments `w` over the given levels.
+/// Sub-blocks whose spectral kurtosis is medianed.
+const SK_CHUNKS: usize = 8;
+
+/// Spectral kurtosis of a band envelope, as the median over [`SK_CHUNKS`] consecutive
+/// sub-blocks: a fault's impulses repeat through the block and raise SK in every
+/// sub-block, whereas one isolated spike (a knock, electrical noise) raises it in one
+/// only. Smith & Randall (MSSP 2015) found the plain SK drawn to such spikes on the CWRU
+/// data.
+fn robust_sk(z: &[Complex32], sks: &mut Vec<f64>) -> f64 {
+    let chunk = z.len() / SK_CHUNKS;
+    if chunk < 16 {
+        return sk_of(z);
+    }
+    sks.clear();
+    sks.extend(z.chunks_exact(chunk).map(sk_of));
+    sks.sort_by(f64::total_cmp);
+    let m = sks.len();
+    0.5 * (sks[(m - 1) / 2] + sks[m / 2])
+}
+
+fn sk_of(z: &[Complex32]) -> f64 {
+    let (mut s2, mut s4) = (0.0f64, 0.0f64);
+    for c in z {
+        let p = f64::from(c.norm_sqr());
+        s2 += p;
+        s4 += p * p;
+    }
+    if s2 > 0.0 {
+        z.len() as f64 * s4 / (s2 * s2) - 2.0
+    } else {
+        0.0
+    }
+}
+
+/// Computes the kurtogram of the whitened block `w` over the given levels.
 pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> Kurtogram {
     let nyq = w.fs_hz / 2.0;
     let mut cells = Vec::new();
     let mut z: Vec<Complex32> = Vec::new();
+    let mut sks: Vec<f64> = Vec::new();
     for &(level, nb) in levels {
         let width = nyq / nb as f64;
         for index in 0..nb {
@@ -88,18 +124,7 @@ pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> 
                 kurtosis: 0.0,
             };
             band_envelope(fft, w, &band, 1, &mut z);
-            let (mut s2, mut s4) = (0.0f64, 0.0f64);
-            for c in &z {
-                let p = f64::from(c.norm_sqr());
-                s2 += p;
-                s4 += p * p;
-            }
-            let n = z.len();
-            let sk = if s2 > 0.0 {
-                n as f64 * s4 / (s2 * s2) - 2.0
-            } else {
-                0.0
-            };
+            let sk = robust_sk(&z, &mut sks);
             cells.push(KurtogramCell {
                 band: Band {
                     kurtosis: sk,

@@ -362,3 +362,63 @@ fn halving_the_step_changes_the_faulty_rms_by_under_one_percent() {
         assert!(change < 0.01, "{name} RMS changes {:.2} %", 100.0 * change);
     }
 }
+
+/// `rotorwatch simulate … --out x.wav` then `rotorwatch analyze x.wav --bearing paper
+/// --rpm 600` names the injected fault. The signal is made realistic as a recording would
+/// be: 1 % random slip of the cage (without it every defect signal is exactly periodic and
+/// pre-whitening removes it as a discrete component) and a 0.05 m/s² RMS background noise
+/// (without it the healthy varying-compliance line at VC = BPFO is the only content).
+#[test]
+fn analyze_names_the_fault_that_simulate_injected() {
+    let exe = env!("CARGO_BIN_EXE_rotorwatch");
+    let dir = tempfile::tempdir().unwrap();
+    for (fault, expect) in [
+        ("none", "normal"),
+        ("ball", "ball defect"),
+        ("inner", "inner race defect"),
+        ("outer", "outer race defect"),
+    ] {
+        let wav = dir.path().join(format!("{fault}.wav"));
+        let out = std::process::Command::new(exe)
+            .args([
+                "simulate",
+                "--rpm",
+                "600",
+                "--fault",
+                fault,
+                "--seconds",
+                "4",
+            ])
+            .args([
+                "--transient-periods",
+                "30",
+                "--slip",
+                "0.01",
+                "--noise",
+                "0.05",
+            ])
+            .arg("--out")
+            .arg(&wav)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "simulate: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let out = std::process::Command::new(exe)
+            .arg("analyze")
+            .arg(&wav)
+            .args(["--bearing", "paper", "--rpm", "600", "--quiet"])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "analyze: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let verdict = text.split_once(": ").map(|x| x.1).unwrap_or("");
+        assert!(verdict.starts_with(expect), "{fault}: {text}");
+    }
+}

@@ -60,9 +60,17 @@ pub struct SimulateArgs {
     /// Output sample rate, Hz.
     #[arg(long)]
     pub rate: Option<f64>,
+    /// Random slip: RMS cage-speed fluctuation as a fraction (0.01 = 1 %; real bearings
+    /// slip 1–2 %). Default: none, the paper's exact kinematics.
+    #[arg(long, value_name = "FRACTION")]
+    pub slip: Option<f64>,
     /// Sensor model: additive white noise at this SNR, dB.
     #[arg(long, value_name = "DB")]
     pub snr: Option<f64>,
+    /// Sensor model: absolute white-noise floor, RMS in the output unit (m/s² for
+    /// acceleration), like a real machine's background.
+    #[arg(long, value_name = "RMS")]
+    pub noise: Option<f64>,
     /// Sensor model: mounted resonance at this frequency, Hz.
     #[arg(long, value_name = "HZ")]
     pub resonance: Option<f64>,
@@ -136,11 +144,17 @@ fn apply_overrides(raw: &mut RawParams, a: &SimulateArgs) {
     if let Some(v) = a.rate {
         raw.output.rate_hz = v;
     }
-    if a.snr.is_some() || a.resonance.is_some() {
+    if let Some(v) = a.slip {
+        raw.bearing.slip_rms = v;
+    }
+    if a.snr.is_some() || a.resonance.is_some() || a.noise.is_some() {
         raw.sensor.enabled = true;
     }
     if let Some(v) = a.snr {
         raw.sensor.snr_db = Some(v);
+    }
+    if let Some(v) = a.noise {
+        raw.sensor.noise_rms = v;
     }
     if let Some(v) = a.resonance {
         raw.sensor.resonance_hz = v;
@@ -590,7 +604,7 @@ mod tests {
     #[test]
     fn every_invalid_parameter_is_reported_before_running() {
         let a = parse(&[
-            "--rpm", "-5", "--node", "r9", "--dt", "0.01", "--out", "x.mp3", "--fault", "cage",
+            "--rpm=-5", "--node", "r9", "--dt", "0.01", "--out", "x.mp3", "--fault", "cage",
         ]);
         let err = resolve(&a).unwrap_err();
         let text = format!("{err:#}");

@@ -137,11 +137,12 @@ pub fn integrate(
     let last_step = ((t0 + p.record_seconds) / dt).ceil() as u64 + pad;
     let total = last_step + 1;
 
-    let mut it = Integrator::new(
+    let mut it = Integrator::with_slip(
         &prepared.model,
         dt,
         prepared.static_solution.q,
         [0.0; N_DOF],
+        p.slip,
     );
     while it.steps() < first_step {
         it.step();

@@ -20,8 +20,12 @@ pub struct Phase {
     pub t: f64,
     /// (cos ωt, sin ωt) of the shaft angle.
     pub shaft: (f64, f64),
-    /// (cos θ_c, sin θ_c) of the cage angle θ_c = θ_0 + ω_c t.
+    /// (cos θ_c, sin θ_c) of the cage angle θ_c = θ_0 + ω_c t (+ slip).
     pub cage: (f64, f64),
+    /// The cage angle θ_c itself, rad (where ball 1 is).
+    pub cage_angle: f64,
+    /// Spin angle of the balls since t = 0, rad (ω_bs t, + slip).
+    pub spin_angle: f64,
 }
 
 /// How the defect window is found at a given time.
@@ -82,6 +86,7 @@ pub struct Model {
     defect_bearing: usize,
     defect_depth: f64,
     defect_half: f64,
+    inv_pitch: f64,
 }
 
 impl Model {
@@ -143,12 +148,12 @@ impl Model {
             DefectKind::Outer {
                 angle_from_load_zone,
             } => Window::Race {
-                angle0: (PI + angle_from_load_zone - p.cage_phase0_rad) / pitch,
-                rate: -omega_cage / pitch,
+                angle0: PI + angle_from_load_zone,
+                rate: 0.0,
             },
             DefectKind::Inner { phase0 } => Window::Race {
-                angle0: (PI + phase0 - p.cage_phase0_rad) / pitch,
-                rate: (omega - omega_cage) / pitch,
+                angle0: PI + phase0,
+                rate: omega,
             },
         };
         let half = p.defect_half_angle_rad();
@@ -191,6 +196,7 @@ impl Model {
                 Window::Race { .. } => half / pitch,
                 _ => half,
             },
+            inv_pitch: 1.0 / pitch,
         }
     }
 
@@ -202,6 +208,11 @@ impl Model {
     /// Cage speed, rad/s.
     pub fn omega_cage(&self) -> f64 {
         self.omega_cage
+    }
+
+    /// Ball spin speed, rad/s.
+    pub fn omega_spin(&self) -> f64 {
+        self.omega_spin
     }
 
     /// Node masses, kg, chain order.
@@ -222,6 +233,8 @@ impl Model {
             t,
             shaft: (c, s),
             cage: (cc, sc),
+            cage_angle: self.cage_angle(t),
+            spin_angle: self.omega_spin * t,
         }
     }
 
@@ -231,12 +244,12 @@ impl Model {
         match self.window {
             Window::None => None,
             Window::Ball { ball, spin0 } => {
-                let psi = (spin0 + self.omega_spin * ph.t).rem_euclid(PI);
+                let psi = (spin0 + ph.spin_angle).rem_euclid(PI);
                 (psi <= self.defect_half || psi >= PI - self.defect_half).then_some(ball)
             }
             Window::Race { angle0, rate } => {
                 // Position of the defect in ball pitches from ball 1.
-                let x = angle0 + rate * ph.t;
+                let x = (angle0 + rate * ph.t - ph.cage_angle) * self.inv_pitch;
                 let k = x.round();
                 ((x - k).abs() <= self.defect_half)
                     .then(|| (k as i64).rem_euclid(self.z as i64) as usize)

@@ -155,7 +155,8 @@ impl Resampler {
 
 /// Applies the sensor model in place to a signal sampled at `rate_hz`: first the mounted
 /// resonance (second order, unity gain at low frequency, bilinear transform pre-warped at
-/// the resonance), then white Gaussian noise whose RMS is the signal's RMS / 10^(SNR/20).
+/// the resonance), then white Gaussian noise: the signal's RMS / 10^(SNR/20) and the
+/// absolute floor `noise_rms`, added in power.
 pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
     if let Some((f0, zeta)) = sensor.resonance {
         let w0 = 2.0 * PI * f0;
@@ -179,11 +180,14 @@ pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
             *s = y;
         }
     }
-    if let Some(snr_db) = sensor.snr_db {
+    let relative = sensor.snr_db.map_or(0.0, |snr_db| {
         let n = x.len().max(1) as f64;
         let mean = x.iter().sum::<f64>() / n;
         let rms = (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
-        let sigma = rms / 10f64.powf(snr_db / 20.0);
+        rms / 10f64.powf(snr_db / 20.0)
+    });
+    let sigma = relative.hypot(sensor.noise_rms);
+    if sigma > 0.0 {
         let mut rng = SplitMix64(sensor.seed ^ 0x9e37_79b9_7f4a_7c15);
         for pair in x.chunks_mut(2) {
             let (g0, g1) = rng.gauss_pair();
@@ -196,10 +200,10 @@ pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
 }
 
 /// SplitMix64 (Steele, Lea & Flood 2014): a small, seedable generator for the noise.
-struct SplitMix64(u64);
+pub(crate) struct SplitMix64(pub(crate) u64);
 
 impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
+    pub(crate) fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -207,7 +211,7 @@ impl SplitMix64 {
         z ^ (z >> 31)
     }
     /// Uniform in (0, 1].
-    fn uniform(&mut self) -> f64 {
+    pub(crate) fn uniform(&mut self) -> f64 {
         ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
     }
     /// Two independent standard normal numbers (Box–Muller).
@@ -259,6 +263,7 @@ mod tests {
         let s = Sensor {
             resonance: None,
             snr_db: Some(20.0),
+            noise_rms: 0.0,
             seed: 7,
         };
         apply_sensor(&s, &mut x, 25_600.0);
@@ -278,6 +283,7 @@ mod tests {
         let s = Sensor {
             resonance: Some((5_000.0, 0.05)),
             snr_db: None,
+            noise_rms: 0.0,
             seed: 0,
         };
         let gain = |f: f64| {

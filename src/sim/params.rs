@@ -137,6 +137,15 @@ pub struct RawBearing {
     pub clearance: f64,
     #[serde(default)]
     pub cage_phase0: f64,
+    /// RMS of the random cage-speed fluctuation (slip), fraction of the cage speed.
+    #[serde(default)]
+    pub slip_rms: f64,
+    /// Correlation time of the slip fluctuation, s.
+    #[serde(default = "default_slip_time")]
+    pub slip_correlation_s: f64,
+    /// Seed of the slip process.
+    #[serde(default = "one_u64")]
+    pub slip_seed: u64,
 }
 
 /// `[defect]`.
@@ -250,6 +259,10 @@ pub struct RawSensor {
     /// Signal-to-noise ratio of additive white noise, dB (absent = no noise).
     #[serde(default)]
     pub snr_db: Option<f64>,
+    /// Absolute white-noise floor, RMS in the output unit (m/s² for acceleration): the
+    /// background of a real machine, independent of the signal.
+    #[serde(default)]
+    pub noise_rms: f64,
     /// Seed of the noise generator.
     #[serde(default)]
     pub seed: u64,
@@ -262,6 +275,7 @@ impl Default for RawSensor {
             resonance_hz: 0.0,
             resonance_damping: default_sensor_damping(),
             snr_db: None,
+            noise_rms: 0.0,
             seed: 0,
         }
     }
@@ -272,6 +286,12 @@ fn yes() -> bool {
 }
 fn one() -> u32 {
     1
+}
+fn one_u64() -> u64 {
+    1
+}
+fn default_slip_time() -> f64 {
+    0.01
 }
 fn three_halves() -> f64 {
     1.5
@@ -537,6 +557,18 @@ pub struct Defect {
     pub width_m: f64,
 }
 
+/// Random slip of the cage and balls (Antoni & Randall 2002 quote 1–2 % for real
+/// bearings): the cage speed is ω_c·(1 + ε(t)), ε an Ornstein–Uhlenbeck process.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Slip {
+    /// RMS of ε.
+    pub rms: f64,
+    /// Correlation time of ε, s.
+    pub correlation_s: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
 /// The sensor model.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Sensor {
@@ -544,6 +576,8 @@ pub struct Sensor {
     pub resonance: Option<(f64, f64)>,
     /// SNR of the additive white noise, dB, if any.
     pub snr_db: Option<f64>,
+    /// Absolute noise floor, RMS in the output unit (0 = none); adds to the SNR noise.
+    pub noise_rms: f64,
     /// Noise seed.
     pub seed: u64,
 }
@@ -578,6 +612,9 @@ pub struct Params {
     pub clearance_m: f64,
     /// Angle of ball 1 at t = 0 from +y towards +z, rad.
     pub cage_phase0_rad: f64,
+    /// Random slip: RMS cage-speed fluctuation (fraction), correlation time (s), seed.
+    /// `None` for the paper's exact kinematics.
+    pub slip: Option<Slip>,
     /// The defect.
     pub defect: Defect,
     /// Coupling teeth n.
@@ -718,6 +755,20 @@ impl Params {
         }
         v.non_negative("bearing.clearance", b.clearance, "clearance");
         v.finite("bearing.cage_phase0", b.cage_phase0);
+        if !(b.slip_rms.is_finite() && (0.0..0.2).contains(&b.slip_rms)) {
+            v.push(
+                "bearing.slip_rms",
+                format!(
+                    "must be in [0, 0.2) (a fraction of the cage speed), got {}",
+                    b.slip_rms
+                ),
+            );
+        }
+        v.positive(
+            "bearing.slip_correlation_s",
+            b.slip_correlation_s,
+            "correlation time",
+        );
 
         let dr = &raw.defect;
         let z = geometry.as_ref().map(|g| g.n_elements as usize);
@@ -861,10 +912,12 @@ impl Params {
             if let Some(snr) = se.snr_db {
                 v.finite("sensor.snr_db", snr);
             }
+            v.non_negative("sensor.noise_rms", se.noise_rms, "noise RMS");
             Some(Sensor {
                 resonance: (se.resonance_hz > 0.0)
                     .then_some((se.resonance_hz, se.resonance_damping)),
                 snr_db: se.snr_db,
+                noise_rms: se.noise_rms,
                 seed: se.seed,
             })
         } else {
@@ -941,6 +994,11 @@ impl Params {
             exponent: b.exponent,
             clearance_m: b.clearance,
             cage_phase0_rad: b.cage_phase0,
+            slip: (b.slip_rms > 0.0).then_some(Slip {
+                rms: b.slip_rms,
+                correlation_s: b.slip_correlation_s,
+                seed: b.slip_seed,
+            }),
             defect: Defect {
                 kind: kind.expect("checked"),
                 bearing: dr.bearing as usize - 1,

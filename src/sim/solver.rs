@@ -5,7 +5,7 @@
 //! re-synchronised from the exact angle every [`RESYNC_STEPS`] steps).
 
 use super::model::{Model, N_DOF, Phase};
-use super::params::{BEARING_NODES, Params, RK4_STABILITY_LIMIT, RK4_STABILITY_MARGIN};
+use super::params::{BEARING_NODES, Params, RK4_STABILITY_LIMIT, RK4_STABILITY_MARGIN, Slip};
 use std::f64::consts::PI;
 
 /// Steps between exact recomputations of the phasors (the rotation recurrence drifts by
@@ -238,6 +238,16 @@ impl Rot {
         let (s, c) = angle.sin_cos();
         Rot { c, s }
     }
+    /// Rotation by a small angle (|a| < 1e-2) without trigonometric calls: Taylor series
+    /// to a⁶ and a⁷, exact in double precision there.
+    #[inline(always)]
+    fn small(a: f64) -> Rot {
+        let a2 = a * a;
+        Rot {
+            c: 1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+            s: a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
+        }
+    }
     #[inline(always)]
     fn then(self, r: Rot) -> Rot {
         Rot {
@@ -264,9 +274,57 @@ pub struct Integrator<'m> {
     cage: Rot,
     half_shaft: Rot,
     half_cage: Rot,
+    /// Extra cage angle accumulated by slip, rad.
+    slip_angle: f64,
+    slip: Option<SlipState>,
+}
+
+/// The Ornstein–Uhlenbeck slip process ε, advanced once per step.
+#[derive(Debug, Clone)]
+struct SlipState {
+    eps: f64,
+    /// exp(−dt/τ).
+    decay: f64,
+    /// σ·√(1 − decay²): keeps the stationary RMS at σ.
+    kick: f64,
+    rng: u64,
+}
+
+impl SlipState {
+    #[inline]
+    fn advance(&mut self) {
+        // Irwin–Hall: the sum of 4 uniforms, centred and scaled, is near-Gaussian with unit
+        // variance, and costs no logarithm.
+        let mut rng = super::output::SplitMix64(self.rng);
+        let s = rng.uniform() + rng.uniform() + rng.uniform() + rng.uniform();
+        self.rng = rng.0;
+        self.eps = self.decay * self.eps + self.kick * (s - 2.0) * 3.0f64.sqrt();
+    }
 }
 
 impl<'m> Integrator<'m> {
+    /// An integrator at t = 0 from displacement `q` and velocity `v`, with the random
+    /// slip of `slip` if given.
+    pub fn with_slip(
+        model: &'m Model,
+        dt: f64,
+        q: [f64; N_DOF],
+        v: [f64; N_DOF],
+        slip: Option<Slip>,
+    ) -> Self {
+        let mut it = Integrator::new(model, dt, q, v);
+        it.slip = slip.map(|s| {
+            let decay = (-dt / s.correlation_s).exp();
+            SlipState {
+                eps: 0.0,
+                decay,
+                kick: s.rms * (1.0 - decay * decay).sqrt(),
+                rng: s.seed ^ 0x5851_f42d_4c95_7f2d,
+            }
+        });
+        it
+    }
+
     /// An integrator at t = 0 from displacement `q` and velocity `v`.
     pub fn new(model: &'m Model, dt: f64, q: [f64; N_DOF], v: [f64; N_DOF]) -> Self {
         let mut it = Integrator {
@@ -280,6 +338,8 @@ impl<'m> Integrator<'m> {
             cage: Rot::of(model.cage_angle(0.0)),
             half_shaft: Rot::of(model.omega() * 0.5 * dt),
             half_cage: Rot::of(model.omega_cage() * 0.5 * dt),
+            slip_angle: 0.0,
+            slip: None,
         };
         it.resync();
         it
@@ -288,7 +348,7 @@ impl<'m> Integrator<'m> {
     fn resync(&mut self) {
         let t = self.time();
         self.shaft = Rot::of(self.model.omega() * t);
-        self.cage = Rot::of(self.model.cage_angle(t));
+        self.cage = Rot::of(self.model.cage_angle(t) + self.slip_angle);
     }
 
     /// Current time, s.
@@ -308,25 +368,48 @@ impl<'m> Integrator<'m> {
         let h = self.dt;
         let t = self.time();
         let m = self.model;
+        // Slip: the cage (and the balls' spin with it) runs at (1 + ε) times its speed
+        // during this step.
+        let (half_cage, eps) = match &mut self.slip {
+            None => (self.half_cage, 0.0),
+            Some(sl) => {
+                sl.advance();
+                (
+                    Rot::small(0.5 * h * m.omega_cage() * (1.0 + sl.eps)),
+                    sl.eps,
+                )
+            }
+        };
         let shaft_mid = self.shaft.then(self.half_shaft);
-        let cage_mid = self.cage.then(self.half_cage);
+        let cage_mid = self.cage.then(half_cage);
         let shaft_end = shaft_mid.then(self.half_shaft);
-        let cage_end = cage_mid.then(self.half_cage);
+        let cage_end = cage_mid.then(half_cage);
+        let extra = m.omega_cage() * eps * h;
+        let spin_ratio = m.omega_spin() / m.omega_cage();
+        let cage_angle = m.cage_angle(t) + self.slip_angle;
+        let spin_angle = m.omega_spin() * t + self.slip_angle * spin_ratio;
         let p0 = Phase {
             t,
             shaft: (self.shaft.c, self.shaft.s),
             cage: (self.cage.c, self.cage.s),
+            cage_angle,
+            spin_angle,
         };
         let pm = Phase {
             t: t + 0.5 * h,
             shaft: (shaft_mid.c, shaft_mid.s),
             cage: (cage_mid.c, cage_mid.s),
+            cage_angle: cage_angle + 0.5 * (m.omega_cage() * h + extra),
+            spin_angle: spin_angle + 0.5 * (m.omega_spin() * h + extra * spin_ratio),
         };
         let pe = Phase {
             t: t + h,
             shaft: (shaft_end.c, shaft_end.s),
             cage: (cage_end.c, cage_end.s),
+            cage_angle: cage_angle + m.omega_cage() * h + extra,
+            spin_angle: spin_angle + m.omega_spin() * h + extra * spin_ratio,
         };
+        self.slip_angle += extra;
         let (q, v) = (self.q, self.v);
         let (q, v) = (&q, &v);
         let mut k1 = [0.0; N_DOF];
@@ -389,6 +472,35 @@ mod tests {
         assert!(
             s.q[2] < -p.clearance_m,
             "bearing 1 sinks through its clearance"
+        );
+    }
+
+    #[test]
+    fn slip_process_has_the_requested_rms_and_correlation_time() {
+        let p = Params::paper_rig();
+        let m = Model::new(&p);
+        let slip = Slip {
+            rms: 0.01,
+            correlation_s: 0.01,
+            seed: 3,
+        };
+        let mut it = Integrator::with_slip(&m, 1e-5, [0.0; N_DOF], [0.0; N_DOF], Some(slip));
+        let sl = it.slip.as_mut().unwrap();
+        let n = 2_000_000; // 20 s = 2000 correlation times
+        let lag = 1000; // one correlation time
+        let mut xs = Vec::with_capacity(n);
+        for _ in 0..n {
+            sl.advance();
+            xs.push(sl.eps);
+        }
+        let var = xs.iter().map(|x| x * x).sum::<f64>() / n as f64;
+        let cov = xs.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (n - lag) as f64;
+        // 2000 independent stretches: the RMS within 5 %, the lag-τ correlation near 1/e.
+        assert!((var.sqrt() / 0.01 - 1.0).abs() < 0.05, "rms {}", var.sqrt());
+        assert!(
+            (cov / var - (-1.0f64).exp()).abs() < 0.06,
+            "corr {}",
+            cov / var
         );
     }
 

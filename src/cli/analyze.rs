@@ -570,8 +570,8 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
         );
         let _ = writeln!(
             s,
-            "          {:<12} {:>9} {:>9} {:>7} {:>8}  {}",
-            "line", "expect Hz", "found Hz", "SNR dB", "evidence", ""
+            "          {:<12} {:>9} {:>9} {:>7} {:>8}  ",
+            "line", "expect Hz", "found Hz", "SNR dB", "evidence"
         );
         for l in b.lines.iter().filter(|l| l.testable) {
             let mark = if l.evidence >= r.line_threshold {

@@ -206,16 +206,14 @@ impl Analyzer {
                     ..full
                 },
             ));
-            if let Some(best) = k.best().map(|c| c.band) {
-                if best.level > 0.0 {
+            if let Some(best) = k.best().map(|c| c.band)
+                && best.level > 0.0 {
                     candidates.push(("kurtogram best", best));
-                    if let Some(other) = k.best_elsewhere(&best).map(|c| c.band) {
-                        if other.level > 0.0 {
+                    if let Some(other) = k.best_elsewhere(&best).map(|c| c.band)
+                        && other.level > 0.0 {
                             candidates.push(("kurtogram best elsewhere", other));
                         }
-                    }
                 }
-            }
             report.kurtogram = Some(k);
         }
         // SES resolution: fine enough to separate FTF sidebands (FTF/8), never finer
@@ -523,8 +521,8 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         "band {:.0}-{:.0} Hz ({}), SK {:.2}",
         band.lo_hz, band.hi_hz, report.bands[band_index].role, band.kurtosis
     ));
-    if let Some(r) = &runner {
-        if r.score > 0.25 * top.score {
+    if let Some(r) = &runner
+        && r.score > 0.25 * top.score {
             report.verdict = Verdict {
                 class: FaultClass::Unclassified,
                 strength: None,
@@ -542,7 +540,6 @@ fn decide(report: &mut Report, peak_threshold: f64) {
             };
             return;
         }
-    }
     report.verdict = Verdict {
         class: top.class,
         strength: Some(strength),

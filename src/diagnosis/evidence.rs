@@ -99,7 +99,7 @@ pub fn mean_from_median(median: f64, dof: f64) -> f64 {
 /// of `window_bins` bins with `dof` degrees of freedom each, is not the floor alone.
 /// Capped at 300.
 pub fn evidence(ratio: f64, dof: f64, window_bins: usize) -> f64 {
-    if !(ratio > 0.0) {
+    if ratio.is_nan() || ratio <= 0.0 {
         return 0.0;
     }
     let a = dof / 2.0;
@@ -135,8 +135,8 @@ mod tests {
             assert!((ln_gamma_q(1.0, x) + x).abs() < 1e-9 * x.max(1.0), "x={x}");
         }
         // a = 2: Q(2, x) = (1 + x) e^{-x}.
-        for x in [0.5, 3.0, 30.0] {
-            let want = (1.0 + x as f64).ln() - x;
+        for x in [0.5f64, 3.0, 30.0] {
+            let want = (1.0 + x).ln() - x;
             assert!((ln_gamma_q(2.0, x) - want).abs() < 1e-9, "x={x}");
         }
     }

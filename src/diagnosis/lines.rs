@@ -127,6 +127,10 @@ pub struct SearchSettings {
 /// sidebands are looked for where it actually is rather than where the kinematics put it.
 const ANCHOR_EVIDENCE: f64 = 3.0;
 
+/// A family to search: which, for which class, how many harmonics, and the modulation
+/// whose sidebands it carries (`None` inside: the shaft), with its frequency in Hz.
+type FamilyPlan = (Family, FaultClass, u32, Option<(Option<Family>, f64)>);
+
 /// The outcome of one search window.
 struct Window {
     found_hz: f64,
@@ -231,7 +235,7 @@ pub fn check_lines(
     };
     // (family, class, harmonics, sideband modulation)
     let h = settings.harmonics;
-    let families: [(Family, FaultClass, u32, Option<(Option<Family>, f64)>); 5] = [
+    let families: [FamilyPlan; 5] = [
         (Family::Bpfo, FaultClass::OuterRace, h + 1, None),
         (
             Family::Bpfi,

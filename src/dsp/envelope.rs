@@ -55,7 +55,7 @@ fn is_smooth(mut n: usize) -> bool {
         return false;
     }
     for p in [2, 3, 5, 7] {
-        while n % p == 0 {
+        while n.is_multiple_of(p) {
             n /= p;
         }
     }
@@ -113,7 +113,7 @@ pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
         };
     }
     bins[0] = Complex32::new(0.0, 0.0);
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         let last = bins.len() - 1;
         bins[last] = Complex32::new(0.0, 0.0);
     }

@@ -84,11 +84,10 @@ impl FftEngine {
     pub fn irfft(&mut self, input: &mut [Complex32], output: &mut [f32]) {
         let plan = self.real.plan_fft_inverse(output.len());
         input[0].im = 0.0;
-        if output.len() % 2 == 0 {
-            if let Some(last) = input.last_mut() {
+        if output.len().is_multiple_of(2)
+            && let Some(last) = input.last_mut() {
                 last.im = 0.0;
             }
-        }
         let need = plan.get_scratch_len();
         let scratch = self.scratch(need);
         plan.process_with_scratch(input, output, scratch)

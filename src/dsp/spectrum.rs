@@ -34,7 +34,7 @@ pub fn amplitude_spectrum(fft: &mut FftEngine, x: &[f32]) -> Vec<f32> {
     out.iter()
         .enumerate()
         .map(|(k, c)| {
-            let two = if k == 0 || (k == last && n % 2 == 0) {
+            let two = if k == 0 || (k == last && n.is_multiple_of(2)) {
                 1.0
             } else {
                 2.0
@@ -52,7 +52,7 @@ pub fn analytic_signal(fft: &mut FftEngine, x: &[f32]) -> Vec<Complex32> {
     fft.cfft(&mut buf, Direction::Forward);
     let half = n / 2;
     for (k, c) in buf.iter_mut().enumerate() {
-        let g = if k == 0 || (n % 2 == 0 && k == half) {
+        let g = if k == 0 || (n.is_multiple_of(2) && k == half) {
             1.0
         } else if k < n.div_ceil(2) {
             2.0
@@ -115,7 +115,7 @@ pub fn velocity_rms(fft: &mut FftEngine, accel: &[f32], fs_hz: f64, band_hz: (f6
         if f < band_hz.0 || f > band_hz.1 {
             continue;
         }
-        let two = if k == last && n % 2 == 0 { 1.0 } else { 2.0 };
+        let two = if k == last && n.is_multiple_of(2) { 1.0 } else { 2.0 };
         let w = std::f64::consts::TAU * f;
         sum += two * f64::from(c.norm_sqr()) / (w * w);
     }

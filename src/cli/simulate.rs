@@ -194,13 +194,13 @@ fn resolve(args: &SimulateArgs) -> Result<(Params, Option<OutKind>)> {
             }
         },
     };
-    if let Some(p) = &args.plot {
-        if !matches!(extension(p).as_str(), "png" | "svg") {
-            problems.push(Problem {
-                path: "--plot".into(),
-                message: "use a .png or .svg file".into(),
-            });
-        }
+    if let Some(p) = &args.plot
+        && !matches!(extension(p).as_str(), "png" | "svg")
+    {
+        problems.push(Problem {
+            path: "--plot".into(),
+            message: "use a .png or .svg file".into(),
+        });
     }
     if out_kind == Some(OutKind::Wav) && raw.output.rate_hz.fract() != 0.0 {
         problems.push(Problem {

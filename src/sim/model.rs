@@ -396,8 +396,8 @@ impl Model {
     #[inline(always)]
     pub fn accel(&self, ph: &Phase, q: &[f64; N_DOF], v: &[f64; N_DOF], out: &mut [f64; N_DOF]) {
         self.forces(ph, q, v, true, out);
-        for i in 0..N_DOF {
-            out[i] *= self.inv_mass[i];
+        for (a, im) in out.iter_mut().zip(&self.inv_mass) {
+            *a *= im;
         }
     }
 

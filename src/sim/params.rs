@@ -819,16 +819,16 @@ impl Params {
         }
         if kind.is_some_and(|k| k != DefectKind::None) {
             v.positive("defect.width", dr.width, "defect width");
-            if let Some(g) = &geometry {
-                if dr.width >= g.ball_diameter_m {
-                    v.push(
-                        "defect.width",
-                        format!(
-                            "must be smaller than the ball diameter {} m, got {}",
-                            g.ball_diameter_m, dr.width
-                        ),
-                    );
-                }
+            if let Some(g) = &geometry
+                && dr.width >= g.ball_diameter_m
+            {
+                v.push(
+                    "defect.width",
+                    format!(
+                        "must be smaller than the ball diameter {} m, got {}",
+                        g.ball_diameter_m, dr.width
+                    ),
+                );
             }
         }
 
@@ -959,19 +959,18 @@ impl Params {
 
         if let (Some(z), DefectKind::Inner { .. } | DefectKind::Outer { .. }) =
             (z, kind.unwrap_or(DefectKind::None))
+            && let Some(g) = &geometry
         {
-            if let Some(g) = &geometry {
-                let half = if matches!(kind, Some(DefectKind::Inner { .. })) {
-                    dr.width / (g.pitch_diameter_m - g.ball_diameter_m)
-                } else {
-                    dr.width / (g.pitch_diameter_m + g.ball_diameter_m)
-                };
-                if half >= PI / z as f64 {
-                    v.push(
-                        "defect.width",
-                        "a race defect wider than the ball spacing is not modelled".to_string(),
-                    );
-                }
+            let half = if matches!(kind, Some(DefectKind::Inner { .. })) {
+                dr.width / (g.pitch_diameter_m - g.ball_diameter_m)
+            } else {
+                dr.width / (g.pitch_diameter_m + g.ball_diameter_m)
+            };
+            if half >= PI / z as f64 {
+                v.push(
+                    "defect.width",
+                    "a race defect wider than the ball spacing is not modelled".to_string(),
+                );
             }
         }
 

@@ -128,11 +128,12 @@ fn solve_linear(mut a: [[f64; N_DOF]; N_DOF], mut b: [f64; N_DOF]) -> Option<[f6
         }
         a.swap(col, p);
         b.swap(col, p);
+        let pivot_row = a[col];
         for r in col + 1..N_DOF {
-            let m = a[r][col] / a[col][col];
+            let m = a[r][col] / pivot_row[col];
             if m != 0.0 {
-                for c in col..N_DOF {
-                    a[r][c] -= m * a[col][c];
+                for (x, pv) in a[r][col..].iter_mut().zip(&pivot_row[col..]) {
+                    *x -= m * pv;
                 }
                 b[r] -= m * b[col];
             }
@@ -189,15 +190,14 @@ fn symmetric_eigenvalues(mut a: [[f64; N_DOF]; N_DOF]) -> Vec<f64> {
                 let t = if theta == 0.0 { 1.0 } else { t };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
-                for k in 0..n {
-                    let akp = a[k][p];
-                    let akq = a[k][q];
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
+                // A ← Jᵀ A J with the rotation J in the (p, q) plane: columns, then rows.
+                for row in a.iter_mut() {
+                    let (akp, akq) = (row[p], row[q]);
+                    row[p] = c * akp - s * akq;
+                    row[q] = s * akp + c * akq;
                 }
-                for k in 0..n {
-                    let apk = a[p][k];
-                    let aqk = a[q][k];
+                let (rp, rq) = (a[p], a[q]);
+                for (k, (apk, aqk)) in rp.iter().zip(&rq).enumerate() {
                     a[p][k] = c * apk - s * aqk;
                     a[q][k] = s * apk + c * aqk;
                 }

@@ -10,7 +10,6 @@ use crate::bearing::{BearingGeometry, DefectFrequencies};
 use crate::dsp::envelope::{SesScratch, ses, whiten};
 use crate::dsp::kurtogram::{Kurtogram, kurtogram, levels};
 use crate::dsp::peaks::{local_maxima, median};
-use crate::dsp::spectrum::velocity_rms;
 use crate::dsp::{Band, EnvelopeSpectrum, FftEngine, TimeStats};
 
 /// How blocks are analysed.
@@ -125,6 +124,11 @@ impl Analyzer {
         self.fft.transforms()
     }
 
+    /// The FFT engine, e.g. to log the transforms of one analysis.
+    pub fn fft_mut(&mut self) -> &mut FftEngine {
+        &mut self.fft
+    }
+
     /// The narrowest band that can show every family with its sidebands: three
     /// harmonics of BPFI with the upper 1x sideband, and so on, plus 10 % margin.
     pub fn min_band_hz(&self, f: &DefectFrequencies) -> f64 {
@@ -148,13 +152,12 @@ impl Analyzer {
     ) -> Report {
         let frequencies = bearing.orders().at(shaft_hz);
         let stats = TimeStats::of(x);
-        let velocity_rms = velocity_rms(&mut self.fft, x, fs_hz, self.settings.velocity_band_hz);
         let mut report = Report {
             fs_hz,
             shaft_hz,
             frequencies,
             stats,
-            velocity_rms,
+            velocity_rms: 0.0,
             kurtogram: None,
             bands: Vec::new(),
             chosen: None,
@@ -176,6 +179,7 @@ impl Analyzer {
             report.verdict.summary = "no signal: block too short".into();
             return report;
         };
+        report.velocity_rms = white.velocity_rms(self.settings.velocity_band_hz);
         let nyq = fs_hz / 2.0;
         let min_band = self.min_band_hz(&frequencies).min(nyq);
         let full = Band {
@@ -207,13 +211,15 @@ impl Analyzer {
                 },
             ));
             if let Some(best) = k.best().map(|c| c.band)
-                && best.level > 0.0 {
-                    candidates.push(("kurtogram best", best));
-                    if let Some(other) = k.best_elsewhere(&best).map(|c| c.band)
-                        && other.level > 0.0 {
-                            candidates.push(("kurtogram best elsewhere", other));
-                        }
+                && best.level > 0.0
+            {
+                candidates.push(("kurtogram best", best));
+                if let Some(other) = k.best_elsewhere(&best).map(|c| c.band)
+                    && other.level > 0.0
+                {
+                    candidates.push(("kurtogram best elsewhere", other));
                 }
+            }
             report.kurtogram = Some(k);
         }
         // SES resolution: fine enough to separate FTF sidebands (FTF/8), never finer
@@ -522,24 +528,25 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         band.lo_hz, band.hi_hz, report.bands[band_index].role, band.kurtosis
     ));
     if let Some(r) = &runner
-        && r.score > 0.25 * top.score {
-            report.verdict = Verdict {
-                class: FaultClass::Unclassified,
-                strength: None,
-                score: top.score,
-                summary: format!(
-                    "abnormal, no defect family: lines of both {} (score {:.1}) and {} (score {:.1})",
-                    top.class, top.score, r.class, r.score
-                ),
-                evidence: top
-                    .carried_by
-                    .iter()
-                    .chain(r.carried_by.iter())
-                    .cloned()
-                    .collect(),
-            };
-            return;
-        }
+        && r.score > 0.25 * top.score
+    {
+        report.verdict = Verdict {
+            class: FaultClass::Unclassified,
+            strength: None,
+            score: top.score,
+            summary: format!(
+                "abnormal, no defect family: lines of both {} (score {:.1}) and {} (score {:.1})",
+                top.class, top.score, r.class, r.score
+            ),
+            evidence: top
+                .carried_by
+                .iter()
+                .chain(r.carried_by.iter())
+                .cloned()
+                .collect(),
+        };
+        return;
+    }
     report.verdict = Verdict {
         class: top.class,
         strength: Some(strength),

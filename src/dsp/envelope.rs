@@ -83,12 +83,37 @@ pub struct Whitened {
     pub n: usize,
     /// n/2 + 1 unit-magnitude bins; bin k is at k·fs/n.
     pub bins: Vec<Complex32>,
+    /// |X|² of the block before whitening (rectangular window), bin by bin: what the
+    /// velocity RMS and any raw-spectrum check read without transforming again.
+    pub raw_power: Vec<f32>,
 }
 
 impl Whitened {
     /// Bin spacing, Hz.
     pub fn df_hz(&self) -> f64 {
         self.fs_hz / self.n as f64
+    }
+
+    /// RMS of the velocity in `band_hz` of the (acceleration) block, by Parseval on the
+    /// raw spectrum, dividing each bin by (2πf)²: the block's unit times seconds.
+    pub fn velocity_rms(&self, band_hz: (f64, f64)) -> f64 {
+        let df = self.df_hz();
+        let last = self.raw_power.len() - 1;
+        let mut sum = 0.0f64;
+        for (k, &p) in self.raw_power.iter().enumerate().skip(1) {
+            let f = k as f64 * df;
+            if f < band_hz.0 || f > band_hz.1 {
+                continue;
+            }
+            let two = if k == last && self.n.is_multiple_of(2) {
+                1.0
+            } else {
+                2.0
+            };
+            let w = std::f64::consts::TAU * f;
+            sum += two * f64::from(p) / (w * w);
+        }
+        sum.sqrt() / self.n as f64
     }
 }
 
@@ -104,8 +129,11 @@ pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
     let mut buf: Vec<f32> = x.iter().map(|&v| v - mean).collect();
     let mut bins = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
     fft.rfft(&mut buf, &mut bins);
+    let mut raw_power = Vec::with_capacity(bins.len());
     for c in bins.iter_mut() {
-        let mag = c.norm();
+        let p = c.norm_sqr();
+        raw_power.push(p);
+        let mag = p.sqrt();
         *c = if mag > 0.0 {
             *c / mag
         } else {
@@ -117,7 +145,12 @@ pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
         let last = bins.len() - 1;
         bins[last] = Complex32::new(0.0, 0.0);
     }
-    Some(Whitened { fs_hz, n, bins })
+    Some(Whitened {
+        fs_hz,
+        n,
+        bins,
+        raw_power,
+    })
 }
 
 /// The bin range [lo, hi) of a band in a whitened spectrum (never empty, never DC).
@@ -288,6 +321,20 @@ mod tests {
         for c in &w.bins[1..w.bins.len() - 1] {
             assert!((c.norm() - 1.0).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn velocity_from_the_whitening_transform_matches_the_direct_one() {
+        let mut fft = FftEngine::new();
+        let (fs, n) = (12_000.0, 120_000usize);
+        let x: Vec<f32> = (0..n)
+            .map(|i| (9.81 * (std::f64::consts::TAU * 50.0 * i as f64 / fs).sin()) as f32)
+            .collect();
+        let w = whiten(&mut fft, fs, &x).unwrap();
+        let direct = crate::dsp::spectrum::velocity_rms(&mut fft, &x, fs, (10.0, 1000.0));
+        let want = 9.81 / (std::f64::consts::TAU * 50.0) / 2f64.sqrt();
+        assert!((w.velocity_rms((10.0, 1000.0)) - want).abs() / want < 1e-3);
+        assert!((direct - want).abs() / want < 1e-3);
     }
 
     #[test]

@@ -21,6 +21,19 @@ pub struct FftEngine {
     complex: FftPlanner<f32>,
     scratch: Vec<Complex32>,
     transforms: u64,
+    log: Option<Vec<Transform>>,
+}
+
+/// One transform as performed, for [`FftEngine::start_log`]: what a benchmark replays to
+/// time the bare FFTs of an analysis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transform {
+    /// Real forward of this length.
+    Real(usize),
+    /// Real inverse of this length.
+    RealInverse(usize),
+    /// Complex of this length.
+    Complex(usize, Direction),
 }
 
 impl Default for FftEngine {
@@ -46,12 +59,30 @@ impl FftEngine {
             complex: FftPlanner::new(),
             scratch: Vec::new(),
             transforms: 0,
+            log: None,
         }
     }
 
     /// Transforms performed so far (used to relate analysis time to FFT time).
     pub fn transforms(&self) -> u64 {
         self.transforms
+    }
+
+    /// Starts recording every transform performed (allocates; for benchmarks).
+    pub fn start_log(&mut self) {
+        self.log = Some(Vec::new());
+    }
+
+    /// Stops recording and returns the transforms performed since [`Self::start_log`].
+    pub fn take_log(&mut self) -> Vec<Transform> {
+        self.log.take().unwrap_or_default()
+    }
+
+    fn note(&mut self, t: Transform) {
+        self.transforms += 1;
+        if let Some(log) = &mut self.log {
+            log.push(t);
+        }
     }
 
     fn scratch(&mut self, len: usize) -> &mut [Complex32] {
@@ -72,7 +103,7 @@ impl FftEngine {
         let scratch = self.scratch(need);
         plan.process_with_scratch(input, output, scratch)
             .expect("rfft: output length must be N/2 + 1");
-        self.transforms += 1;
+        self.note(Transform::Real(input.len()));
     }
 
     /// Complex-to-real inverse transform, unnormalised (the result is N times the
@@ -85,14 +116,15 @@ impl FftEngine {
         let plan = self.real.plan_fft_inverse(output.len());
         input[0].im = 0.0;
         if output.len().is_multiple_of(2)
-            && let Some(last) = input.last_mut() {
-                last.im = 0.0;
-            }
+            && let Some(last) = input.last_mut()
+        {
+            last.im = 0.0;
+        }
         let need = plan.get_scratch_len();
         let scratch = self.scratch(need);
         plan.process_with_scratch(input, output, scratch)
             .expect("irfft: input length must be N/2 + 1");
-        self.transforms += 1;
+        self.note(Transform::RealInverse(output.len()));
     }
 
     /// In-place complex transform, unnormalised.
@@ -105,7 +137,7 @@ impl FftEngine {
         let need = plan.get_inplace_scratch_len();
         let scratch = self.scratch(need);
         plan.process_with_scratch(buf, scratch);
-        self.transforms += 1;
+        self.note(Transform::Complex(buf.len(), direction));
     }
 }
 

@@ -16,7 +16,7 @@ pub mod spectrum;
 pub mod stats;
 
 pub use envelope::{Band, EnvelopeSpectrum, Whitened};
-pub use fft::{Direction, FftEngine};
+pub use fft::{Direction, FftEngine, Transform};
 pub use kurtogram::{Kurtogram, KurtogramCell};
 pub use stats::TimeStats;
 

@@ -115,7 +115,11 @@ pub fn velocity_rms(fft: &mut FftEngine, accel: &[f32], fs_hz: f64, band_hz: (f6
         if f < band_hz.0 || f > band_hz.1 {
             continue;
         }
-        let two = if k == last && n.is_multiple_of(2) { 1.0 } else { 2.0 };
+        let two = if k == last && n.is_multiple_of(2) {
+            1.0
+        } else {
+            2.0
+        };
         let w = std::f64::consts::TAU * f;
         sum += two * f64::from(c.norm_sqr()) / (w * w);
     }

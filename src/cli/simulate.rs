@@ -568,13 +568,22 @@ mod plot {
                 let mut h = 1.0;
                 while h * f0 < fmax {
                     let fx = h * f0;
-                    c.draw_series(LineSeries::new([(fx, 0.0), (fx, top)], col.mix(0.5)))
-                        .map_err(e)?
-                        .label(name)
-                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 15, y)], col));
+                    let series = c
+                        .draw_series(LineSeries::new([(fx, 0.0), (fx, top)], col.mix(0.5)))
+                        .map_err(e)?;
+                    if h == 1.0 {
+                        series
+                            .label(format!("{name} and harmonics"))
+                            .legend(move |(x, y)| PathElement::new([(x, y), (x + 15, y)], col));
+                    }
                     h += 1.0;
                 }
             }
+            c.configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
             c.draw_series(LineSeries::new(
                 (1..=kmax).map(|k| (sp.freq(k), sp.amp[k])),
                 BLACK,

@@ -220,7 +220,7 @@ pub fn envelope_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
                 hf * 2.0 * f.bsf_hz + kf * f.ftf_hz,
             ));
             v.push((
-                format!("{}{}", harmonic(h, "BPFI"), signed(k, "1x")),
+                format!("{}{}", harmonic(h, "BPFI"), format!("{k:+}x")),
                 hf * f.bpfi_hz + kf * f.shaft_hz,
             ));
         }
@@ -366,6 +366,7 @@ mod tests {
             "BPFO",
             "2BPFO",
             "BPFI+1x",
+            "BPFI-2x",
             "2xBSF-FTF",
             "2x2xBSF",
         ] {

@@ -189,3 +189,82 @@ pub fn integrate(
         record_start_s: t0,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bearing::Catalogue;
+
+    #[test]
+    fn recorded_acceleration_is_the_derivative_of_the_recorded_velocity() {
+        // At the integration rate the resampler is the identity, so the samples are the
+        // states themselves: acceleration must match the central difference of velocity
+        // at the same instant.
+        let mut raw = Params::paper_rig_raw();
+        raw.defect.kind = "none".into(); // smooth: no groove edges
+        raw.sim.transient_periods = 1.0;
+        raw.sim.record_seconds = 0.05;
+        raw.output.rate_hz = 1e5;
+        let p = Params::from_raw(&raw, &Catalogue::builtin()).unwrap();
+        let v = ChannelSpec {
+            quantity: Quantity::Velocity,
+            ..ChannelSpec::BEARING1_ACCEL
+        };
+        let r = run(&p, &[v, ChannelSpec::BEARING1_ACCEL], &mut |_, _| {}).unwrap();
+        let (vel, acc) = (&r.signals[0].samples, &r.signals[1].samples);
+        let scale = spectrum::rms(acc);
+        let shifted = (1..vel.len() - 2)
+            .map(|n| ((vel[n + 2] - vel[n]) / (2.0 * p.dt) - acc[n]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            / ((vel.len() - 3) as f64).sqrt();
+        let aligned = (1..vel.len() - 1)
+            .map(|n| ((vel[n + 1] - vel[n - 1]) / (2.0 * p.dt) - acc[n]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            / ((vel.len() - 2) as f64).sqrt();
+        // The central difference errs by ~(ω dt)²/6 ≈ 0.1 % near the top mode; a one-step
+        // shift errs by ~ω·dt ≈ 8 %. RMS over the record: aligned under 1 % of the signal
+        // and a tenth of the shifted comparison.
+        assert!(
+            aligned < 0.01 * scale,
+            "aligned {aligned:.3e} vs rms {scale:.3e}"
+        );
+        assert!(
+            aligned < 0.1 * shifted,
+            "aligned {aligned:.3e}, shifted {shifted:.3e}"
+        );
+    }
+
+    #[test]
+    fn outer_race_window_catches_the_ball_at_the_defect() {
+        let mut raw = Params::paper_rig_raw();
+        raw.defect.kind = "outer".into();
+        raw.bearing.cage_phase0 = std::f64::consts::PI; // ball 1 at the load-zone centre
+        let p = Params::from_raw(&raw, &Catalogue::builtin()).unwrap();
+        let m = Model::new(&p);
+        let (y, z) = (-14e-6, 0.0);
+        let healthy = {
+            let mut raw = raw.clone();
+            raw.defect.kind = "none".into();
+            Model::new(&Params::from_raw(&raw, &Catalogue::builtin()).unwrap())
+        };
+        // At t = 0 ball 1 sits in the groove: less support than the healthy bearing.
+        let ph = m.phase_at(0.0);
+        assert!(m.bearing_force(0, &ph, y, z).0 < healthy.bearing_force(0, &ph, y, z).0);
+        // Half a ball pitch later no ball is in the groove.
+        let t = std::f64::consts::PI / 17.0 / m.omega_cage();
+        let ph = m.phase_at(t);
+        let (a, b) = (
+            m.bearing_force(0, &ph, y, z),
+            healthy.bearing_force(0, &ph, y, z),
+        );
+        assert_eq!(a, b);
+        // Bearing 2 never sees bearing 1's defect.
+        let ph = m.phase_at(0.0);
+        assert_eq!(
+            m.bearing_force(1, &ph, y, z),
+            healthy.bearing_force(1, &ph, y, z)
+        );
+    }
+}

@@ -237,6 +237,24 @@ mod tests {
     }
 
     #[test]
+    fn step_is_checked_against_the_linearised_top_mode() {
+        // dt = 2e-4 s passes the shaft-only bound (ω ≥ 6191 rad/s gives 2.2e-4 s) but not
+        // the linearised top mode with the contacts (1334 Hz gives 1.66e-4 s).
+        let mut raw = Params::paper_rig_raw();
+        raw.sim.dt = 2e-4;
+        raw.output.rate_hz = 5000.0;
+        let p = Params::from_raw(&raw, &Catalogue::builtin()).unwrap();
+        let err = prepare(&p).unwrap_err().to_string();
+        assert!(
+            err.contains("sim.dt: too large for RK4: the linearised top mode"),
+            "{err}"
+        );
+        raw.sim.dt = 1.5e-4;
+        let p = Params::from_raw(&raw, &Catalogue::builtin()).unwrap();
+        assert!(prepare(&p).is_ok());
+    }
+
+    #[test]
     fn outer_race_window_catches_the_ball_at_the_defect() {
         let mut raw = Params::paper_rig_raw();
         raw.defect.kind = "outer".into();

@@ -241,6 +241,9 @@ fn resolve(args: &SimulateArgs) -> Result<(Params, Option<OutKind>)> {
 /// # Errors
 /// A [`UsageError`] listing every invalid parameter; otherwise any failure of the static
 /// solve or of writing the outputs, with its context.
+///
+/// # Panics
+/// Never: the channels looked up after the run are the ones it was asked to record.
 pub fn run(args: &SimulateArgs) -> Result<ExitCode> {
     let (params, out_kind) = resolve(args)?;
     let prepared = match sim::prepare(&params) {

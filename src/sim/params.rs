@@ -719,6 +719,9 @@ impl Params {
     ///
     /// # Errors
     /// [`ParamsError::Invalid`] with every problem found.
+    ///
+    /// # Panics
+    /// Never: the values unwrapped at the end are the ones checked above.
     pub fn from_raw(raw: &RawParams, catalogue: &Catalogue) -> Result<Params, ParamsError> {
         let mut v = Validator::default();
         let r = &raw.rotor;

@@ -37,6 +37,9 @@ impl Spectrum {
     }
 
     /// Median amplitude in [f_lo, f_hi] Hz: the local floor.
+    ///
+    /// # Panics
+    /// If the band holds no bin of the spectrum.
     pub fn median_in(&self, f_lo: f64, f_hi: f64) -> f64 {
         let lo = (f_lo / self.df_hz).floor().max(0.0) as usize;
         let hi = ((f_hi / self.df_hz).ceil() as usize).min(self.amp.len() - 1);
@@ -60,6 +63,9 @@ impl Spectrum {
 }
 
 /// Hann-windowed, amplitude-corrected one-sided spectrum of `x` (mean removed).
+///
+/// # Panics
+/// If `x` is empty.
 pub fn amplitude_spectrum(x: &[f64], rate_hz: f64) -> Spectrum {
     let n = x.len();
     let mean = x.iter().sum::<f64>() / n as f64;
@@ -87,6 +93,9 @@ fn hann(i: usize, n: usize) -> f64 {
 
 /// `x` with everything outside [f_lo, f_hi] Hz removed (brick-wall in the frequency
 /// domain of the whole record).
+///
+/// # Panics
+/// If `x` is empty.
 pub fn band_limited(x: &[f64], rate_hz: f64, f_lo: f64, f_hi: f64) -> Vec<f64> {
     let n = x.len();
     let mut planner = RealFftPlanner::<f64>::new();

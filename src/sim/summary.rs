@@ -220,7 +220,7 @@ pub fn envelope_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
                 hf * 2.0 * f.bsf_hz + kf * f.ftf_hz,
             ));
             v.push((
-                format!("{}{}", harmonic(h, "BPFI"), format!("{k:+}x")),
+                format!("{}{k:+}x", harmonic(h, "BPFI")),
                 hf * f.bpfi_hz + kf * f.shaft_hz,
             ));
         }

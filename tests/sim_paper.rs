@@ -68,7 +68,7 @@ fn simulate(p: Params) -> Case {
 }
 
 fn case(kind: &'static str, rpm: f64) -> &'static Case {
-    static CELLS: [OnceLock<Case>; 6] = [const { OnceLock::new() }; 6];
+    static CELLS: [OnceLock<Case>; 8] = [const { OnceLock::new() }; 8];
     let i = match (kind, rpm as u32) {
         ("none", 600) => 0,
         ("ball", 600) => 1,
@@ -76,6 +76,8 @@ fn case(kind: &'static str, rpm: f64) -> &'static Case {
         ("ball", 1000) => 3,
         ("inner", 600) => 4,
         ("outer", 600) => 5,
+        ("inner", 1000) => 6,
+        ("outer", 1000) => 7,
         _ => unreachable!("no such case"),
     };
     CELLS[i].get_or_init(|| simulate(params(kind, rpm, 1e-5, TRANSIENT_PERIODS, RECORD_S)))
@@ -313,40 +315,51 @@ fn faster_shaft_leaves_high_frequency_level_while_1x_grows() {
 
 #[test]
 fn inner_race_defect_shows_bpfi_with_shaft_sidebands() {
-    let c = case("inner", 600.0);
-    let e = acc_envelope(c);
-    let (fi, fr) = (c.freqs.bpfi_hz, c.freqs.shaft_hz);
-    for (name, f) in [
-        ("BPFI", fi),
-        ("BPFI-1x", fi - fr),
-        ("BPFI+1x", fi + fr),
-        ("1x", fr),
-    ] {
+    for rpm in [600.0, 1000.0] {
+        let c = case("inner", rpm);
+        let e = acc_envelope(c);
+        let (fi, fr) = (c.freqs.bpfi_hz, c.freqs.shaft_hz);
+        for (name, f) in [
+            ("BPFI", fi),
+            ("BPFI-1x", fi - fr),
+            ("BPFI+1x", fi + fr),
+            ("1x", fr),
+        ] {
+            // Each line 5x its local floor.
+            assert!(
+                over_floor(&e, f) > 5.0,
+                "{rpm}: {name}: {:.1}x floor",
+                over_floor(&e, f)
+            );
+        }
+        // The envelope is modulated by the shaft, not the cage: the FTF line stays low.
         assert!(
-            over_floor(&e, f) > 5.0,
-            "{name}: {:.1}x floor",
-            over_floor(&e, f)
+            line(&e, c.freqs.ftf_hz) < 0.2 * line(&e, fi),
+            "{rpm}: FTF line"
         );
     }
-    // The envelope is modulated by the shaft, not the cage: the FTF line stays low.
-    assert!(line(&e, c.freqs.ftf_hz) < 0.2 * line(&e, fi));
 }
 
 #[test]
 fn outer_race_defect_shows_bpfo_harmonics() {
-    let c = case("outer", 600.0);
-    let e = acc_envelope(c);
-    let fo = c.freqs.bpfo_hz;
-    // The five strongest envelope lines are BPFO harmonics (tolerance a bin).
-    let top = e.top_peaks(1.0, 6.0 * fo, 5);
-    for (f, _) in &top {
+    for rpm in [600.0, 1000.0] {
+        let c = case("outer", rpm);
+        let e = acc_envelope(c);
+        let fo = c.freqs.bpfo_hz;
+        // The five strongest envelope lines are BPFO harmonics (tolerance 2 bins).
+        let top = e.top_peaks(1.0, 6.0 * fo, 5);
+        for (f, _) in &top {
+            assert!(
+                is_multiple(*f, fo, 2.0 * e.df_hz / fo),
+                "{rpm}: line {f} Hz is no BPFO harmonic: {top:?}"
+            );
+        }
+        // A fixed defect sees every ball alike: no cage modulation to speak of.
         assert!(
-            is_multiple(*f, fo, 2.0 * e.df_hz / fo),
-            "line {f} Hz is no BPFO harmonic: {top:?}"
+            line(&e, c.freqs.ftf_hz) < 0.05 * line(&e, fo),
+            "{rpm}: FTF line"
         );
     }
-    // A fixed defect sees every ball alike: no cage or shaft modulation to speak of.
-    assert!(line(&e, c.freqs.ftf_hz) < 0.05 * line(&e, fo));
 }
 
 #[test]

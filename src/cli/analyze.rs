@@ -295,7 +295,7 @@ fn resolve_fs(
     }
     manifest
         .and_then(|m| m.fs_hz)
-        .map(|v| Sourced::new(v, "manifest.csv beside the file"))
+        .map(|v| Sourced::new(v, "the data set's manifest.csv"))
 }
 
 fn resolve_rpm(
@@ -311,7 +311,7 @@ fn resolve_rpm(
     }
     manifest
         .and_then(|m| m.rpm)
-        .map(|v| Sourced::new(v, "manifest.csv beside the file"))
+        .map(|v| Sourced::new(v, "the data set's manifest.csv"))
 }
 
 /// Which bearing a channel watches, where the file says so by its layout: a CWRU
@@ -351,23 +351,27 @@ struct ManifestRow {
 }
 
 fn manifest_row(file: &Path) -> Option<ManifestRow> {
-    let dir = file.parent()?;
-    let text = std::fs::read_to_string(dir.join("manifest.csv")).ok()?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next()?.split(',').map(str::trim).collect();
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let (file_col, fs_col, rpm_col) = (col("file")?, col("fs_hz"), col("rpm"));
-    let name = file.file_name()?.to_str()?;
-    for line in lines {
-        let cells = split_csv(line);
-        let Some(f) = cells.get(file_col) else {
+    // The manifest sits beside the file, or one folder up with paths like
+    // `Bearing1_1/acc_00001.csv` (FEMTO).
+    let parent = file.parent()?;
+    for dir in [Some(parent), parent.parent()].into_iter().flatten() {
+        let Ok(text) = std::fs::read_to_string(dir.join("manifest.csv")) else {
             continue;
         };
-        let f = f.trim();
-        if f == name
-            || f.ends_with(&format!("/{name}"))
-                && dir.ends_with(f.rsplit_once('/').map_or("", |x| x.0))
-        {
+        let rel = file
+            .strip_prefix(dir)
+            .ok()?
+            .to_string_lossy()
+            .replace('\\', "/");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next()?.split(',').map(str::trim).collect();
+        let col = |name: &str| header.iter().position(|h| *h == name);
+        let (file_col, fs_col, rpm_col) = (col("file")?, col("fs_hz"), col("rpm"));
+        for line in lines {
+            let cells = split_csv(line);
+            if cells.get(file_col).map(|c| c.trim()) != Some(rel.as_str()) {
+                continue;
+            }
             let num = |c: Option<usize>| {
                 c.and_then(|i| cells.get(i))
                     .and_then(|v| v.split_whitespace().next())
@@ -573,7 +577,10 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             "          {:<12} {:>9} {:>9} {:>7} {:>8}  ",
             "line", "expect Hz", "found Hz", "SNR dB", "evidence"
         );
-        for l in b.lines.iter().filter(|l| l.testable) {
+        // Shaft harmonics are listed only where they stand out.
+        for l in b.lines.iter().filter(|l| {
+            l.testable && (l.class != FaultClass::Normal || l.evidence >= r.line_threshold)
+        }) {
             let mark = if l.evidence >= r.line_threshold {
                 "*"
             } else {
@@ -605,6 +612,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             "classes   {}",
             b.classes
                 .iter()
+                .filter(|c| c.class != FaultClass::Cage)
                 .map(|c| format!("{} {:.1}", c.class, c.score))
                 .collect::<Vec<_>>()
                 .join(", ")

@@ -4,9 +4,9 @@
 //! window without planning again.
 
 use super::evidence::{evidence, mean_from_median};
-use super::lines::{LineCheck, SearchSettings, check_lines};
+use super::lines::{LineCheck, LineKind, SearchSettings, check_lines};
 use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
-use crate::bearing::{BearingGeometry, DefectFrequencies};
+use crate::bearing::{BearingGeometry, DefectFrequencies, Family};
 use crate::dsp::envelope::{SesScratch, ses, whiten};
 use crate::dsp::kurtogram::{Kurtogram, kurtogram, levels};
 use crate::dsp::peaks::{local_maxima, median};
@@ -83,6 +83,9 @@ pub struct Report {
     pub chosen: Option<usize>,
     /// Evidence a single line needed to count (−log10 p, after correction).
     pub line_threshold: f64,
+    /// Evidence of a line at FTF in the raw (not envelope) spectrum: a cage defect
+    /// shakes the machine at FTF itself, a ball defect only modulates the impacts at FTF.
+    pub raw_ftf_evidence: f64,
     /// The conclusion.
     pub verdict: Verdict,
 }
@@ -162,6 +165,7 @@ impl Analyzer {
             bands: Vec::new(),
             chosen: None,
             line_threshold: 0.0,
+            raw_ftf_evidence: 0.0,
             verdict: Verdict {
                 class: FaultClass::NoSignal,
                 strength: None,
@@ -180,6 +184,13 @@ impl Analyzer {
             return report;
         };
         report.velocity_rms = white.velocity_rms(self.settings.velocity_band_hz);
+        report.raw_ftf_evidence = raw_line_evidence(
+            &white.raw_power,
+            white.df_hz(),
+            frequencies.ftf_hz,
+            self.settings.slip,
+            &mut self.median_scratch,
+        );
         let nyq = fs_hz / 2.0;
         let min_band = self.min_band_hz(&frequencies).min(nyq);
         let full = Band {
@@ -319,6 +330,26 @@ fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) 
         .collect()
 }
 
+/// Evidence of a line at `hz` (± slip) in a raw periodogram (2 degrees of freedom per
+/// bin), against the median of the bins within ±25 % around it.
+fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut Vec<f32>) -> f64 {
+    let tol = (slip * hz).max(1.5 * df);
+    let lo = ((hz - tol) / df).floor().max(1.0) as usize;
+    let hi = ((hz + tol) / df).ceil() as usize;
+    let span = ((0.25 * hz / df) as usize).max(10);
+    if hi + span >= power.len() || lo <= span / 2 {
+        return 0.0;
+    }
+    let peak = power[lo..=hi].iter().cloned().fold(0.0f32, f32::max);
+    let mut around: Vec<f32> = power[lo.saturating_sub(span).max(1)..lo].to_vec();
+    around.extend_from_slice(&power[hi + 1..hi + 1 + span]);
+    let m = f64::from(median(&around, scratch));
+    if m <= 0.0 {
+        return 0.0;
+    }
+    evidence(f64::from(peak) / mean_from_median(m, 2.0), 2.0, hi + 1 - lo)
+}
+
 /// How close two lines must be to be the same line: two bins, or 0.3 % of the frequency.
 fn near(df: f64, hz: f64) -> f64 {
     (2.0 * df).max(0.003 * hz)
@@ -415,6 +446,21 @@ fn decide(report: &mut Report, peak_threshold: f64) {
             .as_ref()
             .and_then(|k| k.best())
             .map_or(0.0, |c| c.band.kurtosis);
+        if report.raw_ftf_evidence >= report.line_threshold {
+            report.verdict = Verdict {
+                class: FaultClass::Cage,
+                strength: Some(Strength::Weak),
+                score: report.raw_ftf_evidence - report.line_threshold,
+                summary: format!(
+                    "cage defect (Weak): a line at FTF {:.2} Hz in the raw spectrum (evidence {:.1}) and no impacts in the envelope",
+                    report.frequencies.ftf_hz, report.raw_ftf_evidence
+                ),
+                evidence: vec![
+                    "the cage shakes the machine once per revolution of the cage, without the impact series of a race or ball defect".into(),
+                ],
+            };
+            return;
+        }
         if stats.kurtosis > 6.0 {
             report.verdict = Verdict {
                 class: FaultClass::Unclassified,
@@ -547,13 +593,38 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         };
         return;
     }
+    // The rolling-element set: when only the FTF family speaks, the impacts are modulated
+    // once per cage revolution without a spin-frequency series; that is read as a ball
+    // defect carried through the load zone by the cage, and said so.
+    let class = top.class;
+    if class == FaultClass::Ball {
+        let b = &report.bands[band_index];
+        let spin_lines = b.lines.iter().any(|l| {
+            l.class == FaultClass::Ball
+                && l.testable
+                && l.carrier_found
+                && l.evidence >= report.line_threshold
+                && match l.kind {
+                    LineKind::Harmonic { family, .. } | LineKind::Sideband { family, .. } => {
+                        family != Family::Ftf
+                    }
+                    LineKind::Shaft { .. } => false,
+                }
+        });
+        if !spin_lines {
+            evidence.push(
+                "FTF family without a 2xBSF series: the impacts are modulated once per cage revolution, as a ball defect carried through the load zone makes them (a cage defect that strikes would look alike)"
+                    .into(),
+            );
+        }
+    }
     report.verdict = Verdict {
-        class: top.class,
+        class,
         strength: Some(strength),
         score: top.score,
         summary: format!(
             "{} defect ({:?}, score {:.1}): {}",
-            top.class,
+            class,
             strength,
             top.score,
             top.carried_by.first().cloned().unwrap_or_default()

@@ -1,0 +1,219 @@
+//! The `rotorwatch` binary as a user runs it: `analyze` on real recordings (report, JSON,
+//! plots, segments, several files) and its errors for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn data(sub: &str) -> Option<PathBuf> {
+    let root = std::env::var_os("ROTORWATCH_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let p = root.join(sub);
+    if p.exists() {
+        return Some(p);
+    }
+    if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
+        panic!(
+            "{} not found; ROTORWATCH_REQUIRE_DATA=1 requires it",
+            p.display()
+        );
+    }
+    eprintln!("skipping: {} not found (set ROTORWATCH_DATA)", p.display());
+    None
+}
+
+fn rotorwatch(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rotorwatch"))
+        .args(args)
+        .output()
+        .expect("run rotorwatch")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn analyze_reports_an_inner_race_record_with_its_sources() {
+    let Some(f) = data("cwru/105.mat") else {
+        return;
+    };
+    let o = rotorwatch(&["analyze", f.to_str().unwrap()]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        out.contains("variable X105RPM"),
+        "speed source missing:\n{out}"
+    );
+    assert!(
+        out.contains("the data set's manifest.csv"),
+        "rate source missing:\n{out}"
+    );
+    assert!(out.contains("BPFI"), "{out}");
+    assert!(out.contains("verdict   inner race defect"), "{out}");
+}
+
+#[test]
+fn analyze_json_is_one_object_per_file() {
+    let (Some(a), Some(b)) = (
+        data("cwru/130.mat"),
+        data("mfpt/InnerRaceFault_vload_1.mat"),
+    ) else {
+        return;
+    };
+    let o = rotorwatch(&[
+        "analyze",
+        "--json",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let objs: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(objs.len(), 2);
+    assert_eq!(objs[0]["report"]["verdict"]["class"], "outer_race");
+    assert_eq!(objs[1]["report"]["verdict"]["class"], "inner_race");
+    assert_eq!(objs[1]["fs_hz"]["source"], "struct field bearing.sr");
+    assert!(
+        objs[0]["report"]["frequencies"]["bpfo_hz"]
+            .as_f64()
+            .unwrap()
+            > 100.0
+    );
+}
+
+#[test]
+fn analyze_draws_svg_and_png_plots() {
+    let Some(f) = data("cwru/222.mat") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["svg", "png"] {
+        let out = dir.path().join(format!("p.{ext}"));
+        let o = rotorwatch(&[
+            "analyze",
+            f.to_str().unwrap(),
+            "--plot",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        let bytes = std::fs::read(&out).unwrap();
+        assert!(bytes.len() > 10_000, "{ext} plot is {} bytes", bytes.len());
+        if ext == "svg" {
+            let s = String::from_utf8(bytes).unwrap();
+            assert!(s.contains("2xBSF") && s.contains("BPFO"), "markers missing");
+        } else {
+            assert_eq!(&bytes[1..4], b"PNG");
+        }
+    }
+}
+
+#[test]
+fn segments_of_the_ims_excerpt_end_in_no_signal() {
+    let Some(f) = data("ims/OF.mat") else { return };
+    let o = rotorwatch(&[
+        "analyze",
+        f.to_str().unwrap(),
+        "--rpm",
+        "2000",
+        "--fs",
+        "20000",
+        "--bearing",
+        "ims-za2115",
+        "--segment",
+        "20480",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let blocks: Vec<&str> = out.lines().filter(|l| l.starts_with("block ")).collect();
+    assert_eq!(blocks.len(), 6, "{out}");
+    assert!(
+        blocks[4].contains("no signal") && blocks[5].contains("no signal"),
+        "{out}"
+    );
+    assert!(!blocks[0].contains("no signal"));
+}
+
+#[test]
+fn missing_metadata_and_bad_files_are_clear_errors() {
+    let Some(f) = data("ims/OF.mat") else { return };
+    // The IMS manifest gives rate and speed, but nothing says which bearing: exit 2.
+    let o = rotorwatch(&["analyze", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).1.contains("--bearing"), "{}", text(&o).1);
+    // A bare CSV carries neither rate nor speed: each is asked for in turn.
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("bare.csv");
+    let rows: String = (0..4096)
+        .map(|i| format!("{}\n", ((i as f64) * 0.7).sin()))
+        .collect();
+    std::fs::write(&csv, rows).unwrap();
+    let o = rotorwatch(&["analyze", csv.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).1.contains("--fs"), "{}", text(&o).1);
+    let o = rotorwatch(&["analyze", csv.to_str().unwrap(), "--fs", "10000"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).1.contains("--rpm"), "{}", text(&o).1);
+    let o = rotorwatch(&[
+        "analyze",
+        csv.to_str().unwrap(),
+        "--fs",
+        "10000",
+        "--rpm",
+        "600",
+        "--bearing",
+        "paper",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    // A truncated copy: exit 1, the file named, no panic.
+    let Some(src) = data("cwru/105.mat") else {
+        return;
+    };
+    let bad = dir.path().join("105.mat");
+    let bytes = std::fs::read(src).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 3]).unwrap();
+    let o = rotorwatch(&["analyze", bad.to_str().unwrap(), "--fs", "12000"]);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("105.mat") && err.contains("truncated"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"));
+    // An unknown bearing lists the catalogue.
+    let o = rotorwatch(&[
+        "analyze",
+        src_str(&data("cwru/105.mat").unwrap()),
+        "--bearing",
+        "6025",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).1.contains("cwru-6205"));
+}
+
+fn src_str(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn help_explains_the_subcommands() {
+    let o = rotorwatch(&["analyze", "--help"]);
+    let (out, _) = text(&o);
+    assert!(o.status.success());
+    for flag in [
+        "--channel",
+        "--rpm",
+        "--bearing",
+        "--json",
+        "--plot",
+        "--segment",
+    ] {
+        assert!(out.contains(flag), "{flag} missing from --help");
+    }
+}

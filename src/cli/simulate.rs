@@ -109,6 +109,7 @@ fn apply_overrides(raw: &mut RawParams, a: &SimulateArgs) {
     }
     if let Some(v) = &a.fault {
         raw.defect.kind = v.to_ascii_lowercase();
+        raw.defect.enabled = None;
     }
     if let Some(v) = a.size {
         raw.defect.width = v;

@@ -155,6 +155,10 @@ pub struct RawDefect {
     /// `none`, `ball`, `inner` or `outer`.
     #[serde(default = "none_kind")]
     pub kind: String,
+    /// The schema of `../shared/model/paper_rig.toml`: `enabled = true` with no `kind`
+    /// means the paper's ball defect.
+    #[serde(default)]
+    pub enabled: Option<bool>,
     /// Bearing 1, 2 or 3 (at r1, r2, r7).
     #[serde(default = "one")]
     pub bearing: u32,
@@ -179,6 +183,7 @@ impl Default for RawDefect {
     fn default() -> Self {
         RawDefect {
             kind: none_kind(),
+            enabled: None,
             bearing: 1,
             ball: 1,
             width: default_width(),
@@ -775,7 +780,12 @@ impl Params {
 
         let dr = &raw.defect;
         let z = geometry.as_ref().map(|g| g.n_elements as usize);
-        let kind = match dr.kind.as_str() {
+        let kind_name = match (dr.enabled, dr.kind.as_str()) {
+            (Some(true), "none") => "ball",
+            (Some(false), _) => "none",
+            (_, k) => k,
+        };
+        let kind = match kind_name {
             "none" | "healthy" => Some(DefectKind::None),
             "ball" => {
                 if dr.ball == 0 || z.is_some_and(|z| dr.ball as usize > z) {
@@ -1195,6 +1205,17 @@ mod tests {
         raw.sim.dt = 1e-2;
         let err = Params::from_raw(&raw, &Catalogue::builtin()).unwrap_err();
         assert!(err.to_string().contains("sim.dt: too large"), "{err}");
+    }
+
+    #[test]
+    fn the_shared_parameter_file_is_read_too() {
+        // ../shared/model/paper_rig.toml: `[defect] enabled = false`, no `kind`.
+        let shared = PAPER_RIG.replace("kind = \"none\"", "enabled = true");
+        let p = Params::from_toml(&shared, &Catalogue::builtin()).unwrap();
+        assert_eq!(p.defect.kind.name(), "ball");
+        let shared = PAPER_RIG.replace("kind = \"none\"", "enabled = false");
+        let p = Params::from_toml(&shared, &Catalogue::builtin()).unwrap();
+        assert_eq!(p.defect.kind.name(), "none");
     }
 
     #[test]

@@ -395,18 +395,18 @@ fn report(s: &Summary, wall_s: f64, out: Option<&Path>) -> String {
     let o = &s.output;
     let _ = writeln!(
         r,
-        "  {}: RMS {:.4e} {}, peak {:.4e}, kurtosis {:.2}; HF ({:.0}-{:.0} Hz) RMS {:.4e}, kurtosis {:.2}",
-        o.channel,
-        o.rms,
-        o.unit,
-        o.peak,
-        o.kurtosis,
+        "  output {}: RMS {:.4e} {}, peak {:.4e}, kurtosis {:.2}",
+        o.channel, o.rms, o.unit, o.peak, o.kurtosis,
+    );
+    let _ = writeln!(
+        r,
+        "  bearing 1 vertical acceleration, {:.0}-{:.0} Hz: RMS {:.4e} m/s^2, kurtosis {:.2}",
         s.hf_band_hz[0],
         s.hf_band_hz[1],
         s.bearing1_hf_acceleration.rms,
         s.bearing1_hf_acceleration.kurtosis
     );
-    let _ = writeln!(r, "  strongest envelope lines:");
+    let _ = writeln!(r, "  strongest lines of its squared envelope spectrum:");
     for l in s.envelope_top.iter().take(8) {
         let _ = writeln!(
             r,

@@ -197,13 +197,13 @@ pub fn displacement_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
     v
 }
 
-/// Predicted envelope lines: shaft harmonics, FTF harmonics, 2xBSF harmonics with ±1, ±2
-/// FTF, BPFO harmonics, BPFI harmonics with ±1, ±2 shaft sidebands. Ordered from the
+/// Predicted envelope lines: harmonics 1–6 of the shaft, FTF, BPFO, BPFI and 2xBSF, and for
+/// harmonics 1–4 the sidebands 2xBSF ± 1, 2 FTF and BPFI, BPFO ± 1, 2 x shaft. Ordered from the
 /// simplest name, which wins where two coincide (2xBSF + 2·FTF = BPFO for the paper's
 /// bearing).
 pub fn envelope_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
     let mut v = Vec::new();
-    for h in 1..=4u32 {
+    for h in 1..=6u32 {
         let hf = f64::from(h);
         v.push((format!("{h}x"), hf * f.shaft_hz));
         v.push((harmonic(h, "FTF"), hf * f.ftf_hz));
@@ -222,6 +222,10 @@ pub fn envelope_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
             v.push((
                 format!("{}{k:+}x", harmonic(h, "BPFI")),
                 hf * f.bpfi_hz + kf * f.shaft_hz,
+            ));
+            v.push((
+                format!("{}{k:+}x", harmonic(h, "BPFO")),
+                hf * f.bpfo_hz + kf * f.shaft_hz,
             ));
         }
     }

@@ -19,6 +19,9 @@ pub const RK4_STABILITY_LIMIT: f64 = 2.78;
 /// Safety factor applied to [`RK4_STABILITY_LIMIT`].
 pub const RK4_STABILITY_MARGIN: f64 = 0.5;
 
+/// Fewest RK4 steps a ball may spend in the defect window.
+pub const MIN_STEPS_PER_DEFECT: f64 = 5.0;
+
 /// Most rolling elements a bearing of the model may have (fixed-size arrays in the hot loop).
 pub const MAX_BALLS: usize = 40;
 /// Most teeth a gear coupling of the model may have.
@@ -987,6 +990,39 @@ impl Params {
             }
         }
 
+        // The groove must be resolved in time: a window shorter than a few steps is
+        // stepped over or caught at random.
+        if let (Some(g), Some(kind)) = (&geometry, kind)
+            && s.rpm > 0.0
+            && s.dt > 0.0
+            && dr.width > 0.0
+            && dr.width < g.ball_diameter_m
+        {
+            let w = s.rpm * 2.0 * PI / 60.0;
+            let gamma = g.gamma();
+            let (d, pd) = (g.ball_diameter_m, g.pitch_diameter_m);
+            let (half, rate) = match kind {
+                DefectKind::None => (0.0, 1.0),
+                DefectKind::Ball { .. } => (
+                    (dr.width / d).asin(),
+                    w * pd / (2.0 * d) * (1.0 - gamma * gamma),
+                ),
+                DefectKind::Inner { .. } => (dr.width / (pd - d), w * (1.0 + gamma) / 2.0),
+                DefectKind::Outer { .. } => (dr.width / (pd + d), w * (1.0 - gamma) / 2.0),
+            };
+            let duration = 2.0 * half / rate;
+            if half > 0.0 && duration < MIN_STEPS_PER_DEFECT * s.dt {
+                v.push(
+                    "sim.dt",
+                    format!(
+                        "the defect contact lasts {duration:.2e} s, under {MIN_STEPS_PER_DEFECT} \
+                         steps; use dt <= {:.2e} s (or a wider defect)",
+                        duration / MIN_STEPS_PER_DEFECT
+                    ),
+                );
+            }
+        }
+
         if !v.problems.is_empty() {
             return Err(ParamsError::Invalid(Problems(v.problems)));
         }
@@ -1205,6 +1241,20 @@ mod tests {
         raw.sim.dt = 1e-2;
         let err = Params::from_raw(&raw, &Catalogue::builtin()).unwrap_err();
         assert!(err.to_string().contains("sim.dt: too large"), "{err}");
+    }
+
+    #[test]
+    fn a_defect_shorter_than_a_few_steps_is_refused() {
+        let mut raw = Params::paper_rig_raw();
+        raw.defect.kind = "ball".into();
+        // At 600 r/min the ball-defect contact lasts 2·asin(b/d)/ω_bs = 418 µs = 42 steps.
+        assert!(Params::from_raw(&raw, &Catalogue::builtin()).is_ok());
+        raw.sim.rpm = 12_000.0; // 21 µs = 2 steps
+        let err = Params::from_raw(&raw, &Catalogue::builtin()).unwrap_err();
+        assert!(
+            err.to_string().contains("sim.dt: the defect contact lasts"),
+            "{err}"
+        );
     }
 
     #[test]

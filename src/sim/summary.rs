@@ -198,9 +198,9 @@ pub fn displacement_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
 }
 
 /// Predicted envelope lines: harmonics 1–6 of the shaft, FTF, BPFO, BPFI and 2xBSF, and for
-/// harmonics 1–4 the sidebands 2xBSF ± 1, 2 FTF and BPFI, BPFO ± 1, 2 x shaft. Ordered from the
-/// simplest name, which wins where two coincide (2xBSF + 2·FTF = BPFO for the paper's
-/// bearing).
+/// harmonics 1–4 the sidebands 2xBSF ± 1, 2 FTF and BPFI, BPFO ± 1, 2 x shaft; simplest
+/// names first, so that where several coincide (2xBSF + 2·FTF = BPFO for the paper's
+/// bearing) the plain family leads.
 pub fn envelope_candidates(f: &DefectFrequencies) -> Vec<(String, f64)> {
     let mut v = Vec::new();
     for h in 1..=6u32 {

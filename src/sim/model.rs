@@ -32,13 +32,16 @@ pub struct Phase {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Window {
     None,
-    /// Ball `ball` is in contact through its groove while its spin angle, taken modulo π,
-    /// lies within `half` of 0 (inner race) or π (outer race).
+    /// Ball `ball` meets a race through its groove while its spin angle (from `spin0`),
+    /// taken modulo 2π, lies within the half-width of 0 (inner race) or π (outer race):
+    /// eq. 2 with resolution 2.
     Ball {
         ball: usize,
         spin0: f64,
     },
-    /// A race window: the ball whose cage angle is within `half` of `angle0 + rate·t`.
+    /// A race groove centred at the angle `angle0 + rate·t` (rad; rate 0 for the outer
+    /// race, ω for the inner race): the ball whose angle is within the half-width of it
+    /// sits in the groove.
     Race {
         angle0: f64,
         rate: f64,

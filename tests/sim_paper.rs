@@ -364,15 +364,21 @@ fn outer_race_defect_shows_bpfo_harmonics() {
 
 #[test]
 fn halving_the_step_changes_the_faulty_rms_by_under_one_percent() {
-    // Shorter run (10 periods of transient, 1 s recorded) of the ball defect at 600 r/min.
-    let a = simulate(params("ball", 600.0, 1e-5, 10.0, 1.0));
-    let b = simulate(params("ball", 600.0, 5e-6, 10.0, 1.0));
-    for (name, x, y) in [
-        ("acceleration", &a.acc, &b.acc),
-        ("displacement", &a.disp, &b.disp),
-    ] {
-        let change = (rms(x) / rms(y) - 1.0).abs();
-        assert!(change < 0.01, "{name} RMS changes {:.2} %", 100.0 * change);
+    // Shorter runs (10 periods of transient, 1 s recorded) of each defect at 600 r/min.
+    for kind in ["ball", "inner", "outer"] {
+        let a = simulate(params(kind, 600.0, 1e-5, 10.0, 1.0));
+        let b = simulate(params(kind, 600.0, 5e-6, 10.0, 1.0));
+        for (name, x, y) in [
+            ("acceleration", &a.acc, &b.acc),
+            ("displacement", &a.disp, &b.disp),
+        ] {
+            let change = (rms(x) / rms(y) - 1.0).abs();
+            assert!(
+                change < 0.01,
+                "{kind}: {name} RMS changes {:.2} %",
+                100.0 * change
+            );
+        }
     }
 }
 

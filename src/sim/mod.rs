@@ -12,6 +12,7 @@
 //! - [`output`]: anti-alias resampling and the sensor model.
 //! - [`spectrum`]: small spectral helpers for summaries and tests.
 //! - [`summary`]: the figures a run reports (static loads, frequencies, named lines).
+//! - [`stream`]: the model as an endless, block-by-block sample source.
 //!
 //! [`run`] chains them: validate, solve the static problem, check the step against the
 //! linearised top mode, integrate the transient, record, resample.
@@ -21,6 +22,7 @@ pub mod output;
 pub mod params;
 pub mod solver;
 pub mod spectrum;
+pub mod stream;
 pub mod summary;
 
 pub use model::{Model, N_DOF};

@@ -119,58 +119,98 @@ impl Resampler {
         self.table[k] * (1.0 - f) + self.table[k + 1] * f
     }
 
+    /// One output sample at input position `c` (in input samples from `x[0]`); input
+    /// beyond the ends of `x` counts as absent (the kernel is cut).
+    #[inline]
+    pub fn sample_at(&self, x: &[f64], c: f64) -> f64 {
+        if self.identity {
+            let i = c.round() as isize;
+            return if i >= 0 && (i as usize) < x.len() {
+                x[i as usize]
+            } else {
+                0.0
+            };
+        }
+        let l = self.half_len as isize;
+        let ci = c.floor() as isize;
+        let lo = (ci - l + 1).max(0);
+        let hi = (ci + l).min(x.len() as isize - 1);
+        let mut acc = 0.0;
+        for n in lo..=hi {
+            acc += x[n as usize] * self.kernel(c - n as f64);
+        }
+        acc
+    }
+
+    /// Input samples per output sample.
+    pub fn ratio(&self) -> f64 {
+        self.in_rate_hz / self.out_rate_hz
+    }
+
     /// `n_out` output samples; output sample k is at input position `start + k·fs_in/fs_out`
     /// (in input samples). Input beyond the ends counts as absent (the kernel is cut).
     pub fn process(&self, x: &[f64], start: f64, n_out: usize) -> Vec<f64> {
-        let step = self.in_rate_hz / self.out_rate_hz;
-        if self.identity {
-            return (0..n_out)
-                .map(|k| {
-                    let i = (start + k as f64 * step).round() as isize;
-                    if i >= 0 && (i as usize) < x.len() {
-                        x[i as usize]
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-        }
-        let l = self.half_len as isize;
-        let len = x.len() as isize;
+        let step = self.ratio();
         (0..n_out)
-            .map(|k| {
-                let c = start + k as f64 * step;
-                let ci = c.floor() as isize;
-                let lo = (ci - l + 1).max(0);
-                let hi = (ci + l).min(len - 1);
-                let mut acc = 0.0;
-                for n in lo..=hi {
-                    acc += x[n as usize] * self.kernel(c - n as f64);
-                }
-                acc
-            })
+            .map(|k| self.sample_at(x, start + k as f64 * step))
             .collect()
     }
 }
 
-/// Applies the sensor model in place to a signal sampled at `rate_hz`: first the mounted
+/// The sensor model as a filter that keeps its state between blocks: the mounted
 /// resonance (second order, unity gain at low frequency, bilinear transform pre-warped at
-/// the resonance), then white Gaussian noise: the signal's RMS / 10^(SNR/20) and the
-/// absolute floor `noise_rms`, added in power.
-pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
-    if let Some((f0, zeta)) = sensor.resonance {
-        let w0 = 2.0 * PI * f0;
-        let k = w0 / (w0 / (2.0 * rate_hz)).tan();
-        let a0 = k * k + 2.0 * zeta * w0 * k + w0 * w0;
-        let a1 = (2.0 * w0 * w0 - 2.0 * k * k) / a0;
-        let a2 = (k * k - 2.0 * zeta * w0 * k + w0 * w0) / a0;
-        let b0 = w0 * w0 / a0;
-        let (b1, b2) = (2.0 * b0, b0);
-        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-        // Start from the first sample at rest, so that a DC offset rings no transient.
-        if let Some(&first) = x.first() {
-            (x1, x2, y1, y2) = (first, first, first, first);
+/// the resonance), then additive white Gaussian noise of a set RMS.
+#[derive(Debug, Clone)]
+pub struct SensorFilter {
+    /// b0, b1, b2, a1, a2 of the resonance, if any.
+    coef: Option<[f64; 5]>,
+    /// x[n-1], x[n-2], y[n-1], y[n-2]; `None` until the first sample primes it at rest.
+    state: Option<[f64; 4]>,
+    sigma: f64,
+    rng: SplitMix64,
+    spare: Option<f64>,
+}
+
+impl SensorFilter {
+    /// The filter of `sensor` at `rate_hz`, with noise of RMS `noise_sigma`.
+    pub fn new(sensor: &Sensor, rate_hz: f64, noise_sigma: f64) -> SensorFilter {
+        let coef = sensor.resonance.map(|(f0, zeta)| {
+            let w0 = 2.0 * PI * f0;
+            let k = w0 / (w0 / (2.0 * rate_hz)).tan();
+            let a0 = k * k + 2.0 * zeta * w0 * k + w0 * w0;
+            let b0 = w0 * w0 / a0;
+            [
+                b0,
+                2.0 * b0,
+                b0,
+                (2.0 * w0 * w0 - 2.0 * k * k) / a0,
+                (k * k - 2.0 * zeta * w0 * k + w0 * w0) / a0,
+            ]
+        });
+        SensorFilter {
+            coef,
+            state: None,
+            sigma: noise_sigma,
+            rng: SplitMix64(sensor.seed ^ 0x9e37_79b9_7f4a_7c15),
+            spare: None,
         }
+    }
+
+    /// Sets the RMS of the additive noise.
+    pub fn set_noise_sigma(&mut self, sigma: f64) {
+        self.sigma = sigma;
+    }
+
+    /// The resonance, in place.
+    pub fn resonate(&mut self, x: &mut [f64]) {
+        let Some([b0, b1, b2, a1, a2]) = self.coef else {
+            return;
+        };
+        let Some(&first) = x.first() else {
+            return;
+        };
+        // Start at rest on the first sample, so that a DC offset rings no transient.
+        let [mut x1, mut x2, mut y1, mut y2] = self.state.unwrap_or([first; 4]);
         for s in x.iter_mut() {
             let y = b0 * *s + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2;
             x2 = x1;
@@ -179,27 +219,51 @@ pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
             y1 = y;
             *s = y;
         }
+        self.state = Some([x1, x2, y1, y2]);
     }
-    let relative = sensor.snr_db.map_or(0.0, |snr_db| {
-        let n = x.len().max(1) as f64;
-        let mean = x.iter().sum::<f64>() / n;
-        let rms = (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
-        rms / 10f64.powf(snr_db / 20.0)
-    });
-    let sigma = relative.hypot(sensor.noise_rms);
-    if sigma > 0.0 {
-        let mut rng = SplitMix64(sensor.seed ^ 0x9e37_79b9_7f4a_7c15);
-        for pair in x.chunks_mut(2) {
-            let (g0, g1) = rng.gauss_pair();
-            pair[0] += sigma * g0;
-            if pair.len() > 1 {
-                pair[1] += sigma * g1;
-            }
+
+    /// The noise, in place.
+    pub fn add_noise(&mut self, x: &mut [f64]) {
+        if self.sigma <= 0.0 {
+            return;
+        }
+        for s in x.iter_mut() {
+            let g = match self.spare.take() {
+                Some(g) => g,
+                None => {
+                    let (g0, g1) = self.rng.gauss_pair();
+                    self.spare = Some(g1);
+                    g0
+                }
+            };
+            *s += self.sigma * g;
         }
     }
 }
 
+/// RMS noise of `sensor` for a signal of RMS `signal_rms`: the SNR part and the absolute
+/// floor, added in power.
+pub fn noise_sigma(sensor: &Sensor, signal_rms: f64) -> f64 {
+    let relative = sensor
+        .snr_db
+        .map_or(0.0, |snr_db| signal_rms / 10f64.powf(snr_db / 20.0));
+    relative.hypot(sensor.noise_rms)
+}
+
+/// Applies the sensor model in place to a whole record sampled at `rate_hz`: the mounted
+/// resonance, then white Gaussian noise of RMS [`noise_sigma`] of the resonated record.
+pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
+    let mut f = SensorFilter::new(sensor, rate_hz, 0.0);
+    f.resonate(x);
+    let n = x.len().max(1) as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let rms = (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
+    f.set_noise_sigma(noise_sigma(sensor, rms));
+    f.add_noise(x);
+}
+
 /// SplitMix64 (Steele, Lea & Flood 2014): a small, seedable generator for the noise.
+#[derive(Debug, Clone)]
 pub(crate) struct SplitMix64(pub(crate) u64);
 
 impl SplitMix64 {

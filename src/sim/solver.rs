@@ -6,6 +6,7 @@
 
 use super::model::{Model, N_DOF, Phase};
 use super::params::{BEARING_NODES, Params, RK4_STABILITY_LIMIT, RK4_STABILITY_MARGIN, Slip};
+use std::borrow::Borrow;
 use std::f64::consts::PI;
 
 /// Steps between exact recomputations of the phasors (the rotation recurrence drifts by
@@ -258,10 +259,11 @@ impl Rot {
 }
 
 /// Fixed-step RK4 on eq. 9. Time is `step · dt` exactly (an integer step count, no
-/// accumulated rounding).
+/// accumulated rounding). `M` is how the model is held: `&Model` to borrow it, `Model` to
+/// own it (a long-lived sample stream).
 #[derive(Debug, Clone)]
-pub struct Integrator<'m> {
-    model: &'m Model,
+pub struct Integrator<M: Borrow<Model> = Model> {
+    model: M,
     dt: f64,
     step: u64,
     /// Displacements, m.
@@ -302,11 +304,11 @@ impl SlipState {
     }
 }
 
-impl<'m> Integrator<'m> {
+impl<M: Borrow<Model>> Integrator<M> {
     /// An integrator at t = 0 from displacement `q` and velocity `v`, with the random
     /// slip of `slip` if given.
     pub fn with_slip(
-        model: &'m Model,
+        model: M,
         dt: f64,
         q: [f64; N_DOF],
         v: [f64; N_DOF],
@@ -326,7 +328,13 @@ impl<'m> Integrator<'m> {
     }
 
     /// An integrator at t = 0 from displacement `q` and velocity `v`.
-    pub fn new(model: &'m Model, dt: f64, q: [f64; N_DOF], v: [f64; N_DOF]) -> Self {
+    pub fn new(model: M, dt: f64, q: [f64; N_DOF], v: [f64; N_DOF]) -> Self {
+        let mr: &Model = model.borrow();
+        let (cage, half_shaft, half_cage) = (
+            Rot::of(mr.cage_angle(0.0)),
+            Rot::of(mr.omega() * 0.5 * dt),
+            Rot::of(mr.omega_cage() * 0.5 * dt),
+        );
         let mut it = Integrator {
             model,
             dt,
@@ -335,9 +343,9 @@ impl<'m> Integrator<'m> {
             v,
             a: [0.0; N_DOF],
             shaft: Rot::of(0.0),
-            cage: Rot::of(model.cage_angle(0.0)),
-            half_shaft: Rot::of(model.omega() * 0.5 * dt),
-            half_cage: Rot::of(model.omega_cage() * 0.5 * dt),
+            cage,
+            half_shaft,
+            half_cage,
             slip_angle: 0.0,
             slip: None,
         };
@@ -347,8 +355,9 @@ impl<'m> Integrator<'m> {
 
     fn resync(&mut self) {
         let t = self.time();
-        self.shaft = Rot::of(self.model.omega() * t);
-        self.cage = Rot::of(self.model.cage_angle(t) + self.slip_angle);
+        let m: &Model = self.model.borrow();
+        self.shaft = Rot::of(m.omega() * t);
+        self.cage = Rot::of(m.cage_angle(t) + self.slip_angle);
     }
 
     /// Current time, s.
@@ -367,7 +376,7 @@ impl<'m> Integrator<'m> {
     pub fn step(&mut self) {
         let h = self.dt;
         let t = self.time();
-        let m = self.model;
+        let m: &Model = self.model.borrow();
         // Slip: the cage (and the balls' spin with it) runs at (1 + ε) times its speed
         // during this step.
         let (half_cage, eps) = match &mut self.slip {

@@ -248,6 +248,7 @@ impl Analyzer {
                 &white,
                 band,
                 df_target,
+                min_band,
                 &mut self.ses_scratch,
             );
             let lines = check_lines(&spectrum, &frequencies, &search, &mut self.median_scratch);
@@ -307,7 +308,7 @@ pub struct SesPeak {
 
 /// The ten strongest local maxima of `ses` below `max_hz`, with their evidence.
 fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) -> Vec<SesPeak> {
-    let limit = ((max_hz / ses.df_hz) as usize).min(ses.power.len());
+    let limit = ((max_hz.min(ses.valid_hz) / ses.df_hz) as usize).min(ses.power.len());
     let upto = &ses.power[..limit];
     let first = 4usize; // below this the mean removal shapes the SES
     local_maxima(upto, 3.0, 40, 10)

@@ -168,3 +168,18 @@ mod tests {
         assert!((mean_from_median(std::f64::consts::LN_2, 2.0) - 1.0).abs() < 0.02);
     }
 }
+
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A higher peak is never weaker evidence, and a wider window never stronger.
+        #[test]
+        fn evidence_is_monotone(r in 0.5f64..60.0, dr in 0.01f64..5.0, dof in 2.0f64..80.0, w in 1usize..50) {
+            prop_assert!(evidence(r + dr, dof, w) >= evidence(r, dof, w) - 1e-9);
+            prop_assert!(evidence(r, dof, w + 5) <= evidence(r, dof, w) + 1e-9);
+        }
+    }
+}

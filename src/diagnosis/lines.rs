@@ -204,7 +204,7 @@ pub fn check_lines(
     scratch: &mut Vec<f32>,
 ) -> Vec<LineCheck> {
     let df = ses.df_hz;
-    let max_hz = ses.max_hz().min(ses.band.width_hz());
+    let max_hz = ses.max_hz().min(ses.valid_hz);
     let narrow = |hz: f64| (1.5 * df).max(0.003 * hz);
     let mut out: Vec<LineCheck> = Vec::with_capacity(64);
     let push = |out: &mut Vec<LineCheck>,
@@ -406,6 +406,7 @@ mod tests {
             power,
             segments: 20,
             dof: 38.0,
+            valid_hz: n as f64 * df,
         }
     }
 

@@ -163,17 +163,17 @@ pub fn band_bins(w: &Whitened, band: &Band) -> (usize, usize) {
 }
 
 /// The complex envelope of a band: its bins shifted to baseband and inverse-transformed
-/// over `oversample` times as many points (the next fast length), into `z`. Returns the
-/// envelope's sample rate, Hz.
+/// over `oversample` (≥ 1) times as many points (the next fast length), into `z`.
+/// Returns the envelope's sample rate, Hz.
 pub fn band_envelope(
     fft: &mut FftEngine,
     w: &Whitened,
     band: &Band,
-    oversample: usize,
+    oversample: f64,
     z: &mut Vec<Complex32>,
 ) -> f64 {
     let (lo, hi) = band_bins(w, band);
-    let m = next_smooth((hi - lo) * oversample.max(1)).max(2);
+    let m = next_smooth(((hi - lo) as f64 * oversample.max(1.0)).ceil() as usize).max(2);
     z.clear();
     z.resize(m, Complex32::new(0.0, 0.0));
     z[..hi - lo].copy_from_slice(&w.bins[lo..hi]);
@@ -195,6 +195,8 @@ pub struct EnvelopeSpectrum {
     pub segments: usize,
     /// Equivalent degrees of freedom of one bin under noise.
     pub dof: f64,
+    /// Up to where the SES is exact (no folded content, within the band's reach), Hz.
+    pub valid_hz: f64,
 }
 
 impl EnvelopeSpectrum {
@@ -221,15 +223,23 @@ pub struct SesScratch {
 
 /// The squared envelope spectrum of `band` of the whitened block `w`, with a bin spacing
 /// of about `df_hz` (the nearest power-of-two segment of the envelope; never coarser than
-/// the block allows), Hann segments at 50 % overlap.
+/// the block allows), Hann segments at 50 % overlap, free of aliasing up to `reach_hz`.
+///
+/// |z|² of a band of width B has content up to B; sampled at o·B, what lies above o·B/2
+/// folds back, but the fold reaches down only to (o − 1)·B. So o = 1 + reach/B (at most
+/// 2) keeps everything below `reach_hz` exact while a wide band is not oversampled for
+/// nothing.
 pub fn ses(
     fft: &mut FftEngine,
     w: &Whitened,
     band: Band,
     df_hz: f64,
+    reach_hz: f64,
     sc: &mut SesScratch,
 ) -> EnvelopeSpectrum {
-    let rate = band_envelope(fft, w, &band, 2, &mut sc.z);
+    let width = band.width_hz().max(f64::MIN_POSITIVE);
+    let oversample = (1.0 + reach_hz / width).clamp(1.0, 2.0);
+    let rate = band_envelope(fft, w, &band, oversample, &mut sc.z);
     let m = sc.z.len();
     sc.e.clear();
     sc.e.extend(sc.z.iter().map(|c| c.norm_sqr()));
@@ -264,6 +274,7 @@ pub fn ses(
         power: power.iter().map(|&p| (p * norm) as f32).collect(),
         segments,
         dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
+        valid_hz: ((oversample - 1.0) * width).min(width),
     }
 }
 
@@ -285,7 +296,7 @@ mod tests {
             kurtosis: 0.0,
         };
         let mut sc = SesScratch::default();
-        let e = ses(&mut fft, &w, band, 0.75, &mut sc);
+        let e = ses(&mut fft, &w, band, 0.75, 2_000.0, &mut sc);
         assert!(
             e.df_hz < 1.0 && e.segments >= 8,
             "df {} K {}",
@@ -349,7 +360,7 @@ mod tests {
             level: 0.0,
             kurtosis: 0.0,
         };
-        let e = ses(&mut fft, &w, band, 1.0, &mut SesScratch::default());
+        let e = ses(&mut fft, &w, band, 1.0, 6_000.0, &mut SesScratch::default());
         // Mean over [10, 1000] Hz near the mean of the whole (no line, no slope), and the
         // spread matches the degrees of freedom: var/mean² = 2/dof.
         let lo = (10.0 / e.df_hz) as usize;

@@ -123,7 +123,7 @@ pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> 
                 level,
                 kurtosis: 0.0,
             };
-            band_envelope(fft, w, &band, 1, &mut z);
+            band_envelope(fft, w, &band, 1.0, &mut z);
             let sk = robust_sk(&z, &mut sks);
             cells.push(KurtogramCell {
                 band: Band {

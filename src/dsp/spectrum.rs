@@ -194,3 +194,45 @@ mod tests {
         assert!(velocity_rms(&mut fft, &x, fs, (100.0, 1000.0)) < want * 1e-3);
     }
 }
+
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Parseval for any length and content: the one-sided power of the real FFT equals
+        /// the signal's energy.
+        #[test]
+        fn parseval_for_any_block(x in proptest::collection::vec(-10.0f32..10.0, 2..600)) {
+            let mut fft = FftEngine::new();
+            let n = x.len();
+            let energy_t: f64 = x.iter().map(|&v| f64::from(v).powi(2)).sum();
+            let mut buf = x.clone();
+            let mut spec = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
+            fft.rfft(&mut buf, &mut spec);
+            let mut energy_f = 0.0;
+            for (k, c) in spec.iter().enumerate() {
+                let nyquist = n.is_multiple_of(2) && k == n / 2;
+                let two = if k == 0 || nyquist { 1.0 } else { 2.0 };
+                energy_f += two * f64::from(c.norm_sqr());
+            }
+            energy_f /= n as f64;
+            prop_assert!((energy_t - energy_f).abs() <= 1e-4 * energy_t.max(1.0));
+        }
+
+        /// The amplitude spectrum is linear: scaling the block scales every bin.
+        #[test]
+        fn amplitude_spectrum_scales(x in proptest::collection::vec(-1.0f32..1.0, 64..512), g in 0.1f32..10.0) {
+            let mut fft = FftEngine::new();
+            let a = amplitude_spectrum(&mut fft, &x);
+            let y: Vec<f32> = x.iter().map(|v| v * g).collect();
+            let b = amplitude_spectrum(&mut fft, &y);
+            for (p, q) in a.iter().zip(&b) {
+                prop_assert!((p * g - q).abs() <= 1e-4 * (1.0 + q.abs()));
+            }
+        }
+    }
+}

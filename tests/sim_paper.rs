@@ -441,3 +441,67 @@ fn analyze_names_the_fault_that_simulate_injected() {
         assert!(verdict.starts_with(expect), "{fault}: {text}");
     }
 }
+
+/// `--json` carries the static loads, the natural frequencies, the statistics and the named
+/// lines; invalid parameters are all reported with exit code 2 before anything runs.
+#[test]
+fn simulate_json_summary_and_invalid_parameters() {
+    let exe = env!("CARGO_BIN_EXE_rotorwatch");
+    let out = std::process::Command::new(exe)
+        .args([
+            "simulate",
+            "--rpm",
+            "600",
+            "--fault",
+            "ball",
+            "--seconds",
+            "2",
+        ])
+        .args(["--transient-periods", "10", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let st = &v["static_point"];
+    let (sum, w) = (
+        st["load_sum_n"].as_f64().unwrap(),
+        st["weight_n"].as_f64().unwrap(),
+    );
+    assert!((sum - w).abs() < 0.005 * w, "{sum} vs {w}");
+    assert_eq!(st["bearing_loads"].as_array().unwrap().len(), 3);
+    let nat: Vec<f64> = v["natural_frequencies_hz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!(nat.len(), 18);
+    assert!(nat.windows(2).all(|p| p[0] <= p[1]) && nat[0] > 0.0);
+    assert!(v["output"]["kurtosis"].as_f64().unwrap() > 6.0);
+    assert!(v["output"]["rms"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["envelope_top"][0]["name"], "FTF");
+    let names: Vec<&str> = v["displacement_lines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["name"].as_str().unwrap())
+        .collect();
+    for n in ["VC", "2VC", "VC-FTF", "VC+FTF", "FTF", "2xBSF"] {
+        assert!(names.contains(&n), "{n} missing from {names:?}");
+    }
+
+    let out = std::process::Command::new(exe)
+        .args(["simulate", "--rpm=-1", "--node", "r9", "--dt", "0.01"])
+        .args(["--out", "x.mp3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for key in ["sim.rpm", "output.node", "--out", "output.rate_hz"] {
+        assert!(err.contains(key), "{key} not reported: {err}");
+    }
+}

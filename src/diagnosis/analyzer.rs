@@ -22,6 +22,8 @@ pub struct Settings {
     /// Deepest kurtogram level (default 6; bands narrower than the widest defect family
     /// with its sidebands are never used, whatever this says).
     pub kurtogram_max_level: u32,
+    /// Samples of the block (from its middle) that the kurtogram reads (default 65536).
+    pub kurtogram_samples: usize,
     /// A fixed demodulation band, Hz, instead of the kurtogram's choice.
     pub fixed_band_hz: Option<(f64, f64)>,
     /// Family-wise false-alarm probability for calling a line significant, before the
@@ -38,6 +40,7 @@ impl Default for Settings {
             slip: 0.02,
             harmonics: 3,
             kurtogram_max_level: 6,
+            kurtogram_samples: 65_536,
             fixed_band_hz: None,
             false_alarm: 0.001,
             velocity_band_hz: (10.0, 1000.0),
@@ -211,16 +214,25 @@ impl Analyzer {
                 },
             ));
         } else {
-            let lv = levels(fs_hz, min_band, self.settings.kurtogram_max_level);
-            let k = kurtogram(&mut self.fft, &white, &lv);
-            let full_sk = k.cells.first().map_or(0.0, |c| c.band.kurtosis);
-            candidates.push((
-                "full band",
-                Band {
-                    kurtosis: full_sk,
-                    ..full
-                },
-            ));
+            // Level 0 is the full band, whose SES (and spectral kurtosis) is formed anyway.
+            let lv: Vec<(f64, usize)> = levels(fs_hz, min_band, self.settings.kurtogram_max_level)
+                .into_iter()
+                .filter(|&(level, _)| level > 0.0)
+                .collect();
+            // The kurtogram reads at most `kurtogram_samples` from the block's middle: the
+            // spectral kurtosis of a repetitive fault is as plain in a second as in ten,
+            // and the tree is most of the cost of a block.
+            let kn = self.settings.kurtogram_samples.min(x.len());
+            let k = if kn < x.len() {
+                let start = (x.len() - kn) / 2;
+                match whiten(&mut self.fft, fs_hz, &x[start..start + kn]) {
+                    Some(sub) => kurtogram(&mut self.fft, &sub, &lv),
+                    None => kurtogram(&mut self.fft, &white, &lv),
+                }
+            } else {
+                kurtogram(&mut self.fft, &white, &lv)
+            };
+            candidates.push(("full band", full));
             if let Some(best) = k.best().map(|c| c.band)
                 && best.level > 0.0
             {
@@ -243,7 +255,7 @@ impl Analyzer {
         let mut bands = Vec::with_capacity(candidates.len());
         let mut tested = 0usize;
         for (role, band) in candidates {
-            let spectrum = ses(
+            let mut spectrum = ses(
                 &mut self.fft,
                 &white,
                 band,
@@ -251,6 +263,9 @@ impl Analyzer {
                 min_band,
                 &mut self.ses_scratch,
             );
+            if role == "full band" {
+                spectrum.band.kurtosis = spectrum.kurtosis;
+            }
             let lines = check_lines(&spectrum, &frequencies, &search, &mut self.median_scratch);
             tested += lines.iter().filter(|l| l.testable).count();
             let top_peaks = strongest_peaks(&spectrum, min_band / 1.1, &mut self.median_scratch);

@@ -407,6 +407,7 @@ mod tests {
             segments: 20,
             dof: 38.0,
             valid_hz: n as f64 * df,
+            kurtosis: 0.0,
         }
     }
 

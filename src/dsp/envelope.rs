@@ -99,12 +99,11 @@ impl Whitened {
     pub fn velocity_rms(&self, band_hz: (f64, f64)) -> f64 {
         let df = self.df_hz();
         let last = self.raw_power.len() - 1;
+        let lo = ((band_hz.0 / df).ceil().max(1.0) as usize).min(last + 1);
+        let hi = ((band_hz.1 / df).floor().max(0.0) as usize).min(last);
         let mut sum = 0.0f64;
-        for (k, &p) in self.raw_power.iter().enumerate().skip(1) {
+        for (k, &p) in self.raw_power.iter().enumerate().take(hi + 1).skip(lo) {
             let f = k as f64 * df;
-            if f < band_hz.0 || f > band_hz.1 {
-                continue;
-            }
             let two = if k == last && self.n.is_multiple_of(2) {
                 1.0
             } else {
@@ -162,18 +161,38 @@ pub fn band_bins(w: &Whitened, band: &Band) -> (usize, usize) {
     (lo, hi)
 }
 
+/// How the length of a band's inverse transform is rounded up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FastLen {
+    /// The next 7-smooth length: the least padding.
+    Smooth,
+    /// The next power of two, or three times a power of two when that is shorter: the
+    /// fastest transforms (radix 4 and 2, one radix-3 pass) at up to a third more points.
+    Radix23,
+}
+
 /// The complex envelope of a band: its bins shifted to baseband and inverse-transformed
-/// over `oversample` (≥ 1) times as many points (the next fast length), into `z`.
+/// over `oversample` (≥ 1) times as many points (rounded up by `len`), into `z`.
 /// Returns the envelope's sample rate, Hz.
 pub fn band_envelope(
     fft: &mut FftEngine,
     w: &Whitened,
     band: &Band,
     oversample: f64,
+    len: FastLen,
     z: &mut Vec<Complex32>,
 ) -> f64 {
     let (lo, hi) = band_bins(w, band);
-    let m = next_smooth(((hi - lo) as f64 * oversample.max(1.0)).ceil() as usize).max(2);
+    let want = ((hi - lo) as f64 * oversample.max(1.0)).ceil() as usize;
+    let m = match len {
+        FastLen::Smooth => next_smooth(want),
+        FastLen::Radix23 => {
+            let p2 = want.next_power_of_two();
+            let p3 = 3 * want.div_ceil(3).next_power_of_two();
+            p2.min(p3)
+        }
+    }
+    .max(2);
     z.clear();
     z.resize(m, Complex32::new(0.0, 0.0));
     z[..hi - lo].copy_from_slice(&w.bins[lo..hi]);
@@ -197,6 +216,9 @@ pub struct EnvelopeSpectrum {
     pub dof: f64,
     /// Up to where the SES is exact (no folded content, within the band's reach), Hz.
     pub valid_hz: f64,
+    /// Spectral kurtosis of the band's envelope (median over sub-blocks), computed on
+    /// the way.
+    pub kurtosis: f64,
 }
 
 impl EnvelopeSpectrum {
@@ -215,10 +237,12 @@ impl EnvelopeSpectrum {
 #[derive(Debug, Default)]
 pub struct SesScratch {
     z: Vec<Complex32>,
+    sks: Vec<f64>,
     e: Vec<f32>,
     seg: Vec<f32>,
     spec: Vec<Complex32>,
-    win: Vec<f32>,
+    /// Hann windows by length (an analysis uses two or three lengths, over and over).
+    windows: Vec<Vec<f32>>,
 }
 
 /// The squared envelope spectrum of `band` of the whitened block `w`, with a bin spacing
@@ -239,17 +263,23 @@ pub fn ses(
 ) -> EnvelopeSpectrum {
     let width = band.width_hz().max(f64::MIN_POSITIVE);
     let oversample = (1.0 + reach_hz / width).clamp(1.0, 2.0);
-    let rate = band_envelope(fft, w, &band, oversample, &mut sc.z);
+    let rate = band_envelope(fft, w, &band, oversample, FastLen::Smooth, &mut sc.z);
     let m = sc.z.len();
+    let kurtosis = super::kurtogram::robust_sk(&sc.z, &mut sc.sks);
     sc.e.clear();
     sc.e.extend(sc.z.iter().map(|c| c.norm_sqr()));
     let want = (rate / df_hz.max(1e-9)).round().max(4.0) as usize;
     let seg_len = want.next_power_of_two().min(prev_pow2(m)).max(4);
     let hop = seg_len / 2;
     let segments = (m - seg_len) / hop + 1;
-    if sc.win.len() != seg_len {
-        sc.win = hann(seg_len);
-    }
+    let wi = match sc.windows.iter().position(|w| w.len() == seg_len) {
+        Some(i) => i,
+        None => {
+            sc.windows.push(hann(seg_len));
+            sc.windows.len() - 1
+        }
+    };
+    let win = &sc.windows[wi];
     sc.seg.resize(seg_len, 0.0);
     sc.spec.resize(seg_len / 2 + 1, Complex32::new(0.0, 0.0));
     let mut power = vec![0.0f64; seg_len / 2 + 1];
@@ -257,7 +287,7 @@ pub fn ses(
     for s in 0..segments {
         let part = &sc.e[s * hop..s * hop + seg_len];
         let mean = (part.iter().map(|&v| f64::from(v)).sum::<f64>() / seg_len as f64) as f32;
-        for ((d, &v), &wv) in sc.seg.iter_mut().zip(part).zip(&sc.win) {
+        for ((d, &v), &wv) in sc.seg.iter_mut().zip(part).zip(win) {
             *d = (v - mean) * wv;
         }
         fft.rfft(&mut sc.seg, &mut sc.spec);
@@ -265,7 +295,7 @@ pub fn ses(
             *p += f64::from(c.norm_sqr());
         }
     }
-    let win_power: f64 = sc.win.iter().map(|&v| f64::from(v).powi(2)).sum();
+    let win_power: f64 = win.iter().map(|&v| f64::from(v).powi(2)).sum();
     let norm = 1.0 / (segments as f64 * win_power * total_mean * total_mean).max(f64::MIN_POSITIVE);
     let k = segments as f64;
     EnvelopeSpectrum {
@@ -275,6 +305,7 @@ pub fn ses(
         segments,
         dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
         valid_hz: ((oversample - 1.0) * width).min(width),
+        kurtosis,
     }
 }
 

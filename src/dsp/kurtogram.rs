@@ -11,7 +11,7 @@
 //! SK is 0 for Gaussian noise and grows with impulsiveness. The caller bounds the tree by
 //! the narrowest band that can still show a defect family with its sidebands.
 
-use super::envelope::{Band, Whitened, band_envelope};
+use super::envelope::{Band, FastLen, Whitened, band_envelope};
 use super::fft::FftEngine;
 use rustfft::num_complex::Complex32;
 
@@ -82,7 +82,7 @@ const SK_CHUNKS: usize = 8;
 /// sub-block, whereas one isolated spike (a knock, electrical noise) raises it in one
 /// only. Smith & Randall (MSSP 2015) found the plain SK drawn to such spikes on the CWRU
 /// data.
-fn robust_sk(z: &[Complex32], sks: &mut Vec<f64>) -> f64 {
+pub fn robust_sk(z: &[Complex32], sks: &mut Vec<f64>) -> f64 {
     let chunk = z.len() / SK_CHUNKS;
     if chunk < 16 {
         return sk_of(z);
@@ -123,7 +123,7 @@ pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> 
                 level,
                 kurtosis: 0.0,
             };
-            band_envelope(fft, w, &band, 1.0, &mut z);
+            band_envelope(fft, w, &band, 1.0, FastLen::Radix23, &mut z);
             let sk = robust_sk(&z, &mut sks);
             cells.push(KurtogramCell {
                 band: Band {

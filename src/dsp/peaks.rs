@@ -56,21 +56,27 @@ pub fn max_in_range(y: &[f32], lo: usize, hi: usize) -> Option<Peak> {
 
 /// Local maxima of `y` (strictly above both neighbours) that are at least `min_ratio`
 /// times the median of `y` within ±`floor_bins`, largest first, at most `max_count`.
+/// The medians are taken for the highest maxima first, so that a long spectrum costs
+/// only a few of them.
 pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usize) -> Vec<Peak> {
     let mut scratch = Vec::new();
+    let mut candidates: Vec<usize> = (1..y.len().saturating_sub(1))
+        .filter(|&k| y[k] > y[k - 1] && y[k] >= y[k + 1])
+        .collect();
+    candidates.sort_by(|&a, &b| y[b].total_cmp(&y[a]));
     let mut out: Vec<Peak> = Vec::new();
-    for k in 1..y.len().saturating_sub(1) {
-        if y[k] > y[k - 1] && y[k] >= y[k + 1] {
-            let lo = k.saturating_sub(floor_bins);
-            let hi = (k + floor_bins).min(y.len() - 1);
-            let floor = median(&y[lo..=hi], &mut scratch);
-            if f64::from(y[k]) >= min_ratio * f64::from(floor) {
-                out.push(interpolate(y, k));
+    for &k in candidates.iter().take(8 * max_count.max(1)) {
+        let lo = k.saturating_sub(floor_bins);
+        let hi = (k + floor_bins).min(y.len() - 1);
+        let floor = median(&y[lo..=hi], &mut scratch);
+        if f64::from(y[k]) >= min_ratio * f64::from(floor) {
+            out.push(interpolate(y, k));
+            if out.len() == max_count {
+                break;
             }
         }
     }
     out.sort_by(|a, b| b.height.total_cmp(&a.height));
-    out.truncate(max_count);
     out
 }
 

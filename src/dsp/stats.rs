@@ -40,18 +40,58 @@ impl TimeStats {
                 levels: 0,
             };
         }
-        let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64;
-        let (mut m2, mut m4, mut peak) = (0.0f64, 0.0f64, 0.0f64);
-        let (mut hi, mut lo) = (f32::MIN, f32::MAX);
-        for &v in x {
-            let d = f64::from(v) - mean;
-            let d2 = d * d;
-            m2 += d2;
-            m4 += d2 * d2;
-            peak = peak.max(d.abs());
-            hi = hi.max(v);
-            lo = lo.min(v);
+        // Four independent accumulators so that the sums do not wait on each other.
+        let mut acc = [0.0f64; 4];
+        let chunks = x.chunks_exact(4);
+        let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
+        for c in chunks {
+            for (a, &v) in acc.iter_mut().zip(c) {
+                *a += f64::from(v);
+            }
         }
+        let mean = (acc.iter().sum::<f64>() + rest) / n as f64;
+        let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
+        let (mut his, mut los) = ([f32::MIN; 8], [f32::MAX; 8]);
+        let mut tail = (0.0f64, 0.0f64);
+        let chunks = x.chunks_exact(4);
+        for &v in chunks.remainder() {
+            let d = f64::from(v) - mean;
+            tail.0 += d * d;
+            tail.1 += d * d * d * d;
+        }
+        for c in chunks {
+            for ((a2, a4), &v) in s2.iter_mut().zip(s4.iter_mut()).zip(c) {
+                let d = f64::from(v) - mean;
+                let d2 = d * d;
+                *a2 += d2;
+                *a4 += d2 * d2;
+            }
+        }
+        // Comparisons rather than f32::max (which must handle NaN), in eight lanes.
+        let chunks = x.chunks_exact(8);
+        for &v in chunks.remainder() {
+            if v > his[0] {
+                his[0] = v;
+            }
+            if v < los[0] {
+                los[0] = v;
+            }
+        }
+        for c in chunks {
+            for ((h, l), &v) in his.iter_mut().zip(los.iter_mut()).zip(c) {
+                if v > *h {
+                    *h = v;
+                }
+                if v < *l {
+                    *l = v;
+                }
+            }
+        }
+        let hi = his.iter().fold(f32::MIN, |a, &b| if b > a { b } else { a });
+        let lo = los.iter().fold(f32::MAX, |a, &b| if b < a { b } else { a });
+        let peak = (f64::from(hi) - mean).max(mean - f64::from(lo));
+        let mut m2 = s2.iter().sum::<f64>() + tail.0;
+        let mut m4 = s4.iter().sum::<f64>() + tail.1;
         m2 /= n as f64;
         m4 /= n as f64;
         let rms = m2.sqrt();
@@ -60,9 +100,12 @@ impl TimeStats {
         } else {
             (0.0, 0.0)
         };
-        let near = |v: f32, ext: f32| (v - ext).abs() <= 1e-3 * ext.abs().max(f32::MIN_POSITIVE);
-        let at_hi = x.iter().filter(|&&v| near(v, hi)).count();
-        let at_lo = x.iter().filter(|&&v| near(v, lo)).count();
+        let (hi_cut, lo_cut) = (hi - 1e-3 * hi.abs(), lo + 1e-3 * lo.abs());
+        let (mut at_hi, mut at_lo) = (0usize, 0usize);
+        for &v in x {
+            at_hi += usize::from(v >= hi_cut);
+            at_lo += usize::from(v <= lo_cut);
+        }
         let clipped = [at_hi, at_lo].iter().filter(|&&c| c >= 3).sum();
         TimeStats {
             n,

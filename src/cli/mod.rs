@@ -4,6 +4,7 @@
 
 pub mod analyze;
 pub mod plot;
+pub mod publish;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +26,10 @@ pub enum Command {
     Analyze(analyze::AnalyzeArgs),
     /// Run the two-rotor / ball-bearing / gear-coupling model and write the sensor signal.
     Simulate(simulate::SimulateArgs),
+    /// Publish a recording or the simulator as a shared-memory stream (frame ABI v1).
+    Publish(publish::PublishArgs),
+    /// Subscribe to a shared-memory stream, validate and count its frames (DAQ check).
+    IngestCheck(publish::IngestCheckArgs),
 }
 
 /// An error that carries its own exit code (2 for bad input, 1 otherwise).
@@ -41,6 +46,8 @@ pub fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Analyze(args) => analyze::run(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Publish(args) => publish::run(args),
+        Command::IngestCheck(args) => publish::check(args),
     };
     match result {
         Ok(code) => code,

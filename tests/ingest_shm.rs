@@ -90,14 +90,17 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
 }
 
 #[test]
-fn a_cwru_record_at_max_rate_arrives_whole_in_another_process() {
+fn a_cwru_record_replayed_at_max_rate_arrives_whole_in_another_process() {
     let Some(path) = data_file("cwru/105.mat") else {
         return;
     };
     let rec = read_recording(&path).unwrap();
     let len = rec.len() as u64;
-    let frame = 1000u64; // not a divisor: the last frame is short
-    let frames = len.div_ceil(frame);
+    let frame = 1000u64; // not a divisor: the last frame of each pass is short
+    // Ten passes (--loop): far more frames than a subscriber buffers, so the publisher's
+    // backpressure is what keeps the stream whole.
+    let passes = 10;
+    let frames = passes * len.div_ceil(frame);
     let s = stream_name("cwru");
     let sub = spawn(&[
         "ingest-check",
@@ -129,6 +132,9 @@ fn a_cwru_record_at_max_rate_arrives_whole_in_another_process() {
         &frame.to_string(),
         "--rate",
         "max",
+        "--loop",
+        "--frames",
+        &frames.to_string(),
         "--wait-for-subscriber",
         "20",
         "--max-block-ms",
@@ -140,13 +146,13 @@ fn a_cwru_record_at_max_rate_arrives_whole_in_another_process() {
     assert!(pok, "publish failed: {perr}");
     let p = json(&pout);
     assert_eq!(p["frames"], frames);
-    assert_eq!(p["samples_per_channel"], len);
+    assert_eq!(p["samples_per_channel"], passes * len);
     assert_eq!(p["dropped_deliveries"], 0);
     let (sok, sout, serr) = finish(sub, Duration::from_secs(40));
     assert!(sok, "ingest-check failed: {serr}\n{sout}");
     let r = json(&sout);
     assert_eq!(r["frames"], frames, "{r}");
-    assert_eq!(r["samples_per_channel"], len, "{r}");
+    assert_eq!(r["samples_per_channel"], passes * len, "{r}");
     assert_eq!(r["missed_frames"], 0, "{r}");
     assert_eq!(r["gaps"], 0, "{r}");
     assert_eq!(r["rejected_total"], 0, "{r}");

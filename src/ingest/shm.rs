@@ -27,6 +27,10 @@ use std::time::{Duration, Instant};
 /// Frames a subscriber can hold before the publisher's bounded wait starts.
 pub const SUBSCRIBER_BUFFER_FRAMES: usize = 256;
 
+/// How long [`FramePublisher::wait_for_subscribers`] gives a registered subscriber to
+/// open its end of the connection.
+pub const CONNECT_SETTLE: Duration = Duration::from_millis(200);
+
 /// How often a publisher looks for dead nodes at most.
 const CLEANUP_EVERY: Duration = Duration::from_secs(1);
 
@@ -224,11 +228,20 @@ impl FramePublisher {
 
     /// Waits until at least `n` subscribers are registered and connected, at most
     /// `timeout`; returns whether they are.
+    ///
+    /// A subscriber opens its end of the connection only when it next receives; until
+    /// then a full buffer drops frames without backpressure. So once the subscribers are
+    /// registered, this wakes them through the `ready` event and gives them
+    /// [`CONNECT_SETTLE`] to do so.
     pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> bool {
         let t0 = Instant::now();
         loop {
             if self.subscribers() >= n {
-                return self.publisher.update_connections().is_ok();
+                if self.publisher.update_connections().is_err() {
+                    return false;
+                }
+                let _ = self.notifier.notify();
+                return self.sleep(CONNECT_SETTLE);
             }
             if t0.elapsed() >= timeout || self.termination_requested() {
                 return false;

@@ -124,20 +124,17 @@ pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
     }
     let n = prev_smooth(x.len());
     let x = &x[..n];
-    let mean = (x.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32;
-    let mut buf: Vec<f32> = x.iter().map(|&v| v - mean).collect();
+    // No mean removal: the mean lands in bin 0 alone (rectangular window), which is
+    // zeroed below.
+    let mut buf: Vec<f32> = x.to_vec();
     let mut bins = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
     fft.rfft(&mut buf, &mut bins);
     let mut raw_power = Vec::with_capacity(bins.len());
     for c in bins.iter_mut() {
         let p = c.norm_sqr();
         raw_power.push(p);
-        let mag = p.sqrt();
-        *c = if mag > 0.0 {
-            *c / mag
-        } else {
-            Complex32::new(0.0, 0.0)
-        };
+        let scale = if p > 0.0 { 1.0 / p.sqrt() } else { 0.0 };
+        *c *= scale;
     }
     bins[0] = Complex32::new(0.0, 0.0);
     if n.is_multiple_of(2) {
@@ -282,17 +279,20 @@ pub fn ses(
     let win = &sc.windows[wi];
     sc.seg.resize(seg_len, 0.0);
     sc.spec.resize(seg_len / 2 + 1, Complex32::new(0.0, 0.0));
-    let mut power = vec![0.0f64; seg_len / 2 + 1];
-    let total_mean = sc.e.iter().map(|&v| f64::from(v)).sum::<f64>() / m as f64;
+    let mut power = vec![0.0f32; seg_len / 2 + 1];
+    let total_mean = super::stats::mean(&sc.e);
+    // The squared envelope less its mean over the whole block: a segment's own mean
+    // differs by a slow wobble that the Hann window keeps within the first two bins,
+    // below every line tested.
+    let m32 = total_mean as f32;
     for s in 0..segments {
         let part = &sc.e[s * hop..s * hop + seg_len];
-        let mean = (part.iter().map(|&v| f64::from(v)).sum::<f64>() / seg_len as f64) as f32;
         for ((d, &v), &wv) in sc.seg.iter_mut().zip(part).zip(win) {
-            *d = (v - mean) * wv;
+            *d = (v - m32) * wv;
         }
         fft.rfft(&mut sc.seg, &mut sc.spec);
         for (p, c) in power.iter_mut().zip(&sc.spec) {
-            *p += f64::from(c.norm_sqr());
+            *p += c.norm_sqr();
         }
     }
     let win_power: f64 = win.iter().map(|&v| f64::from(v).powi(2)).sum();
@@ -301,7 +301,10 @@ pub fn ses(
     EnvelopeSpectrum {
         band,
         df_hz: rate / seg_len as f64,
-        power: power.iter().map(|&p| (p * norm) as f32).collect(),
+        power: power
+            .iter()
+            .map(|&p| (f64::from(p) * norm) as f32)
+            .collect(),
         segments,
         dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
         valid_hz: ((oversample - 1.0) * width).min(width),

@@ -161,7 +161,7 @@ mod tests {
         let mut fft = FftEngine::new();
         let fs = 12_000.0;
         for (res, seed) in [(1_500.0, 1u64), (3_300.0, 2), (4_800.0, 3)] {
-            let mut x = impulse_train(fs, 60_000, 107.0, res, 0.02, 0.5, seed);
+            let mut x = impulse_train(fs, 60_000, 61.0, res, 0.05, 0.15, seed);
             // A strong discrete component elsewhere, which whitening must neutralise.
             for (i, v) in x.iter_mut().enumerate() {
                 *v += 3.0 * (std::f64::consts::TAU * 360.0 * i as f64 / fs).sin() as f32;
@@ -179,7 +179,7 @@ mod tests {
             let full = k.cells[0].band;
             assert_eq!(full.level, 0.0);
             assert!(
-                best.kurtosis > 2.0 * full.kurtosis.max(0.05),
+                best.kurtosis > 0.5 && best.kurtosis > 3.0 * full.kurtosis,
                 "SK {} vs full band {}",
                 best.kurtosis,
                 full.kurtosis

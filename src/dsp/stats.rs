@@ -2,6 +2,23 @@
 //! checks that say whether a block carries a signal at all (flat line, clipping, too few
 //! quantisation levels).
 
+/// The mean of `x` in f64, summed in eight independent lanes (fast, and no worse
+/// rounding than one running sum). 0 for an empty slice.
+pub fn mean(x: &[f32]) -> f64 {
+    if x.is_empty() {
+        return 0.0;
+    }
+    let mut acc = [0.0f64; 8];
+    let chunks = x.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f64::from(v);
+        }
+    }
+    (acc.iter().sum::<f64>() + rest) / x.len() as f64
+}
+
 /// Statistics of one block of samples (after removing its mean, except `mean`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct TimeStats {
@@ -40,16 +57,7 @@ impl TimeStats {
                 levels: 0,
             };
         }
-        // Four independent accumulators so that the sums do not wait on each other.
-        let mut acc = [0.0f64; 4];
-        let chunks = x.chunks_exact(4);
-        let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
-        for c in chunks {
-            for (a, &v) in acc.iter_mut().zip(c) {
-                *a += f64::from(v);
-            }
-        }
-        let mean = (acc.iter().sum::<f64>() + rest) / n as f64;
+        let mean = mean(x);
         let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
         let (mut his, mut los) = ([f32::MIN; 8], [f32::MAX; 8]);
         let mut tail = (0.0f64, 0.0f64);

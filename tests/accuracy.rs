@@ -19,26 +19,10 @@ use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
 use rotorwatch::dsp::resample::decimate;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-fn data(sub: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("ROTORWATCH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let dir = root.join(sub);
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    let why = format!(
-        "data folder {} not found (set ROTORWATCH_DATA to the shared data directory)",
-        dir.display()
-    );
-    if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
-        panic!("{why}; ROTORWATCH_REQUIRE_DATA=1 requires it");
-    }
-    eprintln!("skipping: {why}");
-    None
-}
+mod common;
+use common::data;
 
 /// Rows of a manifest.csv as maps from column name to cell.
 fn manifest(dir: &Path) -> Vec<BTreeMap<String, String>> {

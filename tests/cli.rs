@@ -1,26 +1,11 @@
 //! The `rotorwatch` binary as a user runs it: `analyze` on real recordings (report, JSON,
 //! plots, segments, several files) and its errors for bad input.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn data(sub: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("ROTORWATCH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let p = root.join(sub);
-    if p.exists() {
-        return Some(p);
-    }
-    if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
-        panic!(
-            "{} not found; ROTORWATCH_REQUIRE_DATA=1 requires it",
-            p.display()
-        );
-    }
-    eprintln!("skipping: {} not found (set ROTORWATCH_DATA)", p.display());
-    None
-}
+mod common;
+use common::data;
 
 fn rotorwatch(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_rotorwatch"))

@@ -15,25 +15,8 @@ use rotorwatch::ingest::file::{
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
-/// The data subfolder `sub`, or `None` (after saying why) when it is absent.
-fn data(sub: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("ROTORWATCH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let dir = root.join(sub);
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    let why = format!(
-        "data folder {} not found (set ROTORWATCH_DATA to the shared data directory)",
-        dir.display()
-    );
-    if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
-        panic!("{why}; ROTORWATCH_REQUIRE_DATA=1 requires it");
-    }
-    eprintln!("skipping: {why}");
-    None
-}
+mod common;
+use common::data;
 
 fn read_ok(path: &Path) -> Recording {
     match read_recording(path) {

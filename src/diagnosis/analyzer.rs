@@ -321,6 +321,19 @@ pub struct SesPeak {
     pub evidence: f64,
 }
 
+impl SesPeak {
+    /// The peak as an unexplained line, for a verdict's evidence.
+    fn describe(&self, shaft_hz: f64) -> String {
+        format!(
+            "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
+            self.hz,
+            self.hz / shaft_hz,
+            self.snr_db,
+            self.evidence
+        )
+    }
+}
+
 /// The ten strongest local maxima of `ses` below `max_hz`, with their evidence.
 fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) -> Vec<SesPeak> {
     let limit = ((max_hz.min(ses.valid_hz) / ses.df_hz) as usize).min(ses.power.len());
@@ -442,18 +455,7 @@ fn decide(report: &mut Report, peak_threshold: f64) {
                     "abnormal, no defect family: envelope lines at {} match no defect frequency of the bearing nor the shaft speed (check the bearing, the speed, or another source)",
                     describe_peaks(&peaks, fr)
                 ),
-                evidence: peaks
-                    .iter()
-                    .map(|p| {
-                        format!(
-                            "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
-                            p.hz,
-                            p.hz / fr,
-                            p.snr_db,
-                            p.evidence
-                        )
-                    })
-                    .collect(),
+                evidence: peaks.iter().map(|p| p.describe(fr)).collect(),
             };
             return;
         }
@@ -562,15 +564,7 @@ fn decide(report: &mut Report, peak_threshold: f64) {
                     .carried_by
                     .iter()
                     .cloned()
-                    .chain(strays.iter().map(|p| {
-                        format!(
-                            "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
-                            p.hz,
-                            p.hz / fr,
-                            p.snr_db,
-                            p.evidence
-                        )
-                    }))
+                    .chain(strays.iter().map(|p| p.describe(fr)))
                     .collect(),
             };
             return;

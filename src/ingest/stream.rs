@@ -163,8 +163,8 @@ pub enum IngestError {
     Panicked(String),
 }
 
-/// A running ingest thread. Dropping it without [`Ingest::stop`] leaves the thread
-/// running until the process ends or a termination signal arrives.
+/// A running ingest thread. Dropping it stops and joins the thread too, discarding its
+/// result; [`Ingest::stop`] returns it.
 #[derive(Debug)]
 pub struct Ingest {
     stream: String,
@@ -286,6 +286,15 @@ impl Ingest {
             }
         }
         Ok(self.snapshot())
+    }
+}
+
+impl Drop for Ingest {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 
@@ -449,5 +458,51 @@ fn run(
             }
         }
     }
+    // Leave no resources of publishers that died behind us.
+    sub.cleanup_dead_nodes();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> IngestConfig {
+        IngestConfig {
+            stream: format!("unit-cfg-{}", std::process::id()),
+            spec: StreamSpec {
+                channel_count: 2,
+                sample_rate_hz: None,
+                max_samples_per_channel: 1024,
+            },
+            scale_to_mps2: vec![1.0, 1.0],
+            ring_capacity: 4096,
+            stale_after: Duration::from_secs(1),
+        }
+    }
+
+    #[test]
+    fn an_impossible_config_is_refused_before_any_transport() {
+        let mut c = cfg();
+        c.scale_to_mps2.pop();
+        assert!(matches!(Ingest::start(c), Err(IngestError::Config { .. })));
+        let mut c = cfg();
+        c.spec.sample_rate_hz = Some(0.0);
+        assert!(matches!(Ingest::start(c), Err(IngestError::Config { .. })));
+        let mut c = cfg();
+        c.ring_capacity = 0;
+        assert!(matches!(Ingest::start(c), Err(IngestError::Config { .. })));
+        let mut c = cfg();
+        c.stream = "no spaces".into();
+        assert!(matches!(Ingest::start(c), Err(IngestError::Shm { .. })));
+    }
+
+    #[test]
+    fn a_fresh_snapshot_has_every_reason_at_zero() {
+        let s = IngestStats::new().snapshot("x");
+        assert_eq!(s.rejected.len(), Reject::ALL.len());
+        assert_eq!(s.rejected_total, 0);
+        assert_eq!(s.last_seq, None);
+        assert_eq!(s.sample_rate_hz, None);
+    }
 }

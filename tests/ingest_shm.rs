@@ -349,15 +349,29 @@ fn c_a_publisher_killed_with_sigkill_goes_stale_and_its_successor_recovers() {
     );
     first.kill().unwrap(); // SIGKILL
     first.wait().unwrap();
+    let killed = Instant::now();
     wait_until("the stream to go stale", Duration::from_secs(5), stale);
+    let to_stale = killed.elapsed();
     let before = frames();
     let events = st.stale_events.load(Ordering::Relaxed);
 
     let mut second = publish();
+    let restarted = Instant::now();
+    wait_until(
+        "the second publisher's first frame",
+        Duration::from_secs(20),
+        || frames() > before && !stale(),
+    );
+    let to_recover = restarted.elapsed();
     wait_until(
         "frames of the second publisher",
         Duration::from_secs(20),
         || frames() >= before + 10 && !stale(),
+    );
+    eprintln!(
+        "stale {:.0} ms after the SIGKILL (stale_after 300 ms); first frame {:.0} ms after the restart",
+        to_stale.as_secs_f64() * 1e3,
+        to_recover.as_secs_f64() * 1e3
     );
     second.kill().unwrap();
     second.wait().unwrap();
@@ -412,6 +426,11 @@ fn d_the_publisher_does_not_block_on_a_subscriber_killed_with_sigkill() {
         h.seq += 1;
     }
     let took = t0.elapsed();
+    eprintln!(
+        "600 frames to a SIGKILLed subscriber in {:.0} ms, {} dropped",
+        took.as_secs_f64() * 1e3,
+        publ.dropped()
+    );
     assert!(
         took < Duration::from_secs(5),
         "600 sends took {took:?} ({} dropped)",

@@ -6,11 +6,12 @@
 //! share a service. The CWRU test reads `$ROTORWATCH_DATA` (default `../shared/data`);
 //! without it it says why and passes, with `ROTORWATCH_REQUIRE_DATA=1` it fails.
 
+mod common;
+use common::data;
 use rotorwatch::ingest::file::{read_recording, wav};
 use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader, Reject, StreamSpec};
 use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
 use rotorwatch::ingest::stream::{Ingest, IngestConfig};
-use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
@@ -25,25 +26,6 @@ fn stream_name(what: &str) -> String {
         std::process::id(),
         N.fetch_add(1, Ordering::Relaxed)
     )
-}
-
-fn data_file(rel: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("ROTORWATCH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let p = root.join(rel);
-    if p.is_file() {
-        return Some(p);
-    }
-    let why = format!(
-        "{} not found (set ROTORWATCH_DATA to the shared data directory)",
-        p.display()
-    );
-    if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
-        panic!("{why}; ROTORWATCH_REQUIRE_DATA=1 requires it");
-    }
-    eprintln!("skipping: {why}");
-    None
 }
 
 /// Runs a child to its end with a deadline; returns (exit ok, stdout, stderr).
@@ -91,7 +73,7 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
 
 #[test]
 fn a_cwru_record_replayed_at_max_rate_arrives_whole_in_another_process() {
-    let Some(path) = data_file("cwru/105.mat") else {
+    let Some(path) = data("cwru/105.mat") else {
         return;
     };
     let rec = read_recording(&path).unwrap();

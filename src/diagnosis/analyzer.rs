@@ -284,17 +284,7 @@ impl Analyzer {
             let df = b.ses.df_hz;
             // A bearing line that sits on a significant shaft harmonic proves nothing
             // about the bearing.
-            let shaft: Vec<f64> = b
-                .lines
-                .iter()
-                .filter(|l| l.class == FaultClass::Normal && l.evidence >= threshold)
-                .map(|l| l.found_hz)
-                .collect();
-            let on_shaft = |l: &LineCheck| {
-                shaft
-                    .iter()
-                    .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
-            };
+            let on_shaft = |l: &LineCheck| on_shaft_harmonic(l, &b.lines, threshold, df);
             b.classes = FaultClass::DEFECTS
                 .iter()
                 .map(|&c| score_class(c, &b.lines, threshold, &on_shaft))
@@ -377,6 +367,20 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
         return 0.0;
     }
     evidence(f64::from(peak) / mean_from_median(m, 2.0), 2.0, hi + 1 - lo)
+}
+
+/// Whether a bearing line sits on a significant shaft harmonic, which then proves nothing
+/// about the bearing. The peak counts as the shaft's only when it lies nearer the
+/// harmonic than the bearing frequency: some bearings have defect orders close to whole
+/// numbers (the 6203: BPFO 3.05x, BPFI 4.95x), and their lines must not be lost to the
+/// shaft window that also reaches them.
+fn on_shaft_harmonic(l: &LineCheck, lines: &[LineCheck], threshold: f64, df: f64) -> bool {
+    lines.iter().any(|s| {
+        s.class == FaultClass::Normal
+            && s.evidence >= threshold
+            && (l.found_hz - s.found_hz).abs() <= near(df, s.found_hz)
+            && (s.found_hz - s.expected_hz).abs() <= (s.found_hz - l.expected_hz).abs()
+    })
 }
 
 /// How close two lines must be to be the same line: two bins, or 0.3 % of the frequency.
@@ -519,16 +523,11 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         let df = b.ses.df_hz;
         let f = &report.frequencies;
         let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
-        let shaft: Vec<f64> = b
-            .lines
-            .iter()
-            .filter(|l| l.class == FaultClass::Normal && l.evidence >= report.line_threshold)
-            .map(|l| l.found_hz)
-            .collect();
         let explained = |l: &LineCheck| {
-            comb.iter()
-                .chain(shaft.iter())
-                .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
+            on_shaft_harmonic(l, &b.lines, report.line_threshold, df)
+                || comb
+                    .iter()
+                    .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
         };
         FaultClass::DEFECTS
             .iter()
@@ -641,4 +640,139 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         ),
         evidence,
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bearing::Catalogue;
+    use crate::dsp::test_util::{Lcg, impulse_train};
+
+    const FS: f64 = 12_000.0;
+    const SHAFT_HZ: f64 = 29.95;
+
+    /// Impulses at `rep_hz` ringing at 3 kHz, their amplitude modulated by
+    /// 1 + depth·cos(2π·mod_hz·t), in Gaussian noise.
+    fn fault(rep_hz: f64, mod_hz: f64, depth: f64, seed: u64) -> Vec<f32> {
+        let x = impulse_train(FS, 120_000, rep_hz, 3_000.0, 0.05, 0.0, seed);
+        let mut rng = Lcg::new(seed + 100);
+        x.iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let t = i as f64 / FS;
+                let m = 1.0 + depth * (std::f64::consts::TAU * mod_hz * t).cos();
+                (f64::from(v) * m + 0.08 * rng.normal()) as f32
+            })
+            .collect()
+    }
+
+    fn verdict(x: &[f32], bearing: &str) -> Report {
+        let cat = Catalogue::builtin();
+        Analyzer::new(Settings::default()).analyze(x, FS, SHAFT_HZ, cat.get(bearing).unwrap())
+    }
+
+    #[test]
+    fn noise_alone_reads_normal() {
+        let mut rng = Lcg::new(5);
+        let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
+        let r = verdict(&x, "cwru-6205");
+        assert_eq!(r.verdict.class, FaultClass::Normal, "{}", r.verdict.summary);
+    }
+
+    #[test]
+    fn a_flat_block_is_no_signal() {
+        let r = verdict(&[0.25; 20_000], "cwru-6205");
+        assert_eq!(r.verdict.class, FaultClass::NoSignal);
+    }
+
+    #[test]
+    fn synthetic_faults_read_as_their_class() {
+        let b = Catalogue::builtin();
+        let f = b.get("cwru-6205").unwrap().orders().at(SHAFT_HZ);
+        // Outer race: fixed in the load zone, no modulation.
+        let r = verdict(&fault(f.bpfo_hz, 0.0, 0.0, 1), "cwru-6205");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::OuterRace,
+            "{}",
+            r.verdict.summary
+        );
+        // Inner race: turns with the shaft through the load zone.
+        let r = verdict(&fault(f.bpfi_hz, SHAFT_HZ, 0.8, 2), "cwru-6205");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::InnerRace,
+            "{}",
+            r.verdict.summary
+        );
+        // Ball: strikes at 2xBSF, carried through the load zone by the cage.
+        let r = verdict(&fault(2.0 * f.bsf_hz, f.ftf_hz, 0.8, 3), "cwru-6205");
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+    }
+
+    #[test]
+    fn faults_of_a_bearing_with_near_whole_orders_are_found() {
+        let b = Catalogue::builtin();
+        let f = b.get("cwru-6203").unwrap().orders().at(SHAFT_HZ);
+        let r = verdict(&fault(f.bpfo_hz, 0.0, 0.0, 4), "cwru-6203");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::OuterRace,
+            "{}",
+            r.verdict.summary
+        );
+        let r = verdict(&fault(f.bpfi_hz, SHAFT_HZ, 0.8, 5), "cwru-6203");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::InnerRace,
+            "{}",
+            r.verdict.summary
+        );
+    }
+
+    #[test]
+    fn a_shaft_window_does_not_claim_a_nearer_bearing_line() {
+        // 6203 BPFO at 3.053x: the 3x window (±2 bins) reaches the BPFO peak.
+        let line = |kind: LineKind, class, expected_hz: f64, found_hz: f64| LineCheck {
+            kind,
+            label: kind.label(),
+            class,
+            expected_hz,
+            tolerance_hz: 2.0,
+            found_hz,
+            snr_db: 10.0,
+            evidence: 50.0,
+            unique: true,
+            testable: true,
+            carrier_found: true,
+        };
+        let bpfo = line(
+            LineKind::Harmonic {
+                family: Family::Bpfo,
+                h: 1,
+            },
+            FaultClass::OuterRace,
+            91.44,
+            91.30,
+        );
+        let three_x = line(LineKind::Shaft { h: 3 }, FaultClass::Normal, 89.85, 91.30);
+        assert!(!on_shaft_harmonic(
+            &bpfo,
+            &[bpfo.clone(), three_x.clone()],
+            5.0,
+            1.4
+        ));
+        // A peak that sits on the harmonic itself is the shaft's.
+        let on = line(LineKind::Shaft { h: 3 }, FaultClass::Normal, 89.85, 89.90);
+        let near_bpfo = LineCheck {
+            found_hz: 89.95,
+            ..bpfo.clone()
+        };
+        assert!(on_shaft_harmonic(
+            &near_bpfo,
+            &[near_bpfo.clone(), on],
+            5.0,
+            1.4
+        ));
+    }
 }

@@ -134,6 +134,11 @@ impl TimeStats {
         if self.n == 0 {
             return Some("empty block".into());
         }
+        if !(self.rms.is_finite() && self.mean.is_finite()) {
+            return Some(
+                "the block holds samples that are not finite numbers (NaN or infinity)".into(),
+            );
+        }
         if self.rms == 0.0 {
             return Some("flat line: every sample has the same value".into());
         }
@@ -209,6 +214,20 @@ mod tests {
             .collect();
         let s = TimeStats::of(&x);
         assert!(s.no_signal_reason().is_some(), "levels {}", s.levels);
+    }
+
+    #[test]
+    fn non_finite_samples_are_no_signal() {
+        let mut x: Vec<f32> = (0..1000).map(|i| (i as f32 * 0.1).sin()).collect();
+        x[500] = f32::NAN;
+        assert!(
+            TimeStats::of(&x)
+                .no_signal_reason()
+                .unwrap()
+                .contains("not finite")
+        );
+        x[500] = f32::INFINITY;
+        assert!(TimeStats::of(&x).no_signal_reason().is_some());
     }
 
     #[test]

@@ -427,12 +427,11 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
 /// Arguments of `rotorwatch ingest-check`.
 #[derive(Debug, clap::Args)]
 #[command(
-    long_about = "Subscribe to a stream the way the daemon does, validate every frame against the \
-given layout, and print what arrived: frames and samples accepted, rejects by reason \
+    after_help = "Subscribes to a stream the way the daemon does, validates every frame against the \
+given layout and prints what arrived: frames and samples accepted, rejects by reason \
 (version, channel_count, length, sample_rate_invalid, sample_rate_changed, non_finite, \
-seq_backwards), sequence gaps, publisher restarts and stale periods. Use it to check a DAQ \
-publisher before pointing the daemon at it.",
-    after_help = "Example:\n  rotorwatch ingest-check --stream fan1 --channels 2 --rate 25600 --seconds 10 --json"
+seq_backwards), frames missed from the seq gaps, publisher restarts and stale periods. Use \
+it to check a DAQ publisher before pointing the daemon at it.\n\nExample:\n  rotorwatch ingest-check --stream fan1 --channels 2 --rate 25600 --seconds 10 --json"
 )]
 pub struct IngestCheckArgs {
     /// Stream name: the service is rotorwatch/<stream>.

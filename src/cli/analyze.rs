@@ -632,6 +632,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             band.kurtosis,
             b.classes
                 .iter()
+                .filter(|c| c.class != FaultClass::Cage)
                 .map(|c| format!("{} {:.1}", c.class, c.score))
                 .collect::<Vec<_>>()
                 .join(", "),

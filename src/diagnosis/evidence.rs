@@ -113,7 +113,8 @@ pub fn evidence(ratio: f64, dof: f64, window_bins: usize) -> f64 {
         (w.ln() + ln_q).exp()
     };
     let ln_p = if p > 0.0 { p.ln() } else { w.ln() + ln_q };
-    (-ln_p / std::f64::consts::LN_10).clamp(0.0, 300.0)
+    // + 0.0 turns a −0.0 into 0.0.
+    (-ln_p / std::f64::consts::LN_10).clamp(0.0, 300.0) + 0.0
 }
 
 #[cfg(test)]

@@ -140,7 +140,8 @@ pub fn score_class(
     if !(fundamental || carriers >= 2) {
         own.clear();
     }
-    let score = own.iter().map(|l| l.evidence - line_threshold).sum::<f64>();
+    // + 0.0: a float sum of nothing is −0.0, which would print as "-0.0".
+    let score = own.iter().map(|l| l.evidence - line_threshold).sum::<f64>() + 0.0;
     ClassEvidence {
         class,
         score,

@@ -209,13 +209,23 @@ pub fn prepare(
         })?,
         None => rec.channel("DE").unwrap_or(&rec.channels[0]),
     };
-    let fs = resolve_fs(args.fs, &rec, manifest.as_ref()).ok_or_else(|| UsageError {
+    let fs = resolve(
+        (args.fs, "--fs"),
+        rec.sample_rate_hz.as_ref(),
+        manifest.as_ref().and_then(|m| m.fs_hz),
+    )
+    .ok_or_else(|| UsageError {
         message: format!(
             "{}: the sample rate is not in the file (and no manifest.csv beside it names it); pass --fs HZ",
             file.display()
         ),
     })?;
-    let speed = resolve_rpm(args.rpm, &rec, manifest.as_ref()).ok_or_else(|| UsageError {
+    let speed = resolve(
+        (args.rpm, "--rpm"),
+        rec.shaft_speed_rpm.as_ref(),
+        manifest.as_ref().and_then(|m| m.rpm),
+    )
+    .ok_or_else(|| UsageError {
         message: format!(
             "{}: the shaft speed is not in the file; pass --rpm R",
             file.display()
@@ -282,36 +292,17 @@ pub fn prepare(
     })
 }
 
-fn resolve_fs(
-    flag: Option<f64>,
-    rec: &Recording,
-    manifest: Option<&ManifestRow>,
+/// A value from the first place that has it: the command line, the file, the data set's
+/// manifest — with where it came from.
+fn resolve(
+    flag: (Option<f64>, &str),
+    in_file: Option<&Sourced<f64>>,
+    in_manifest: Option<f64>,
 ) -> Option<Sourced<f64>> {
-    if let Some(v) = flag {
-        return Some(Sourced::new(v, "--fs"));
-    }
-    if let Some(v) = &rec.sample_rate_hz {
-        return Some(v.clone());
-    }
-    manifest
-        .and_then(|m| m.fs_hz)
-        .map(|v| Sourced::new(v, "the data set's manifest.csv"))
-}
-
-fn resolve_rpm(
-    flag: Option<f64>,
-    rec: &Recording,
-    manifest: Option<&ManifestRow>,
-) -> Option<Sourced<f64>> {
-    if let Some(v) = flag {
-        return Some(Sourced::new(v, "--rpm"));
-    }
-    if let Some(v) = &rec.shaft_speed_rpm {
-        return Some(v.clone());
-    }
-    manifest
-        .and_then(|m| m.rpm)
-        .map(|v| Sourced::new(v, "the data set's manifest.csv"))
+    flag.0
+        .map(|v| Sourced::new(v, flag.1))
+        .or_else(|| in_file.cloned())
+        .or_else(|| in_manifest.map(|v| Sourced::new(v, "the data set's manifest.csv")))
 }
 
 /// Which bearing a channel watches, where the file says so by its layout: a CWRU

@@ -97,22 +97,7 @@ impl Whitened {
     /// RMS of the velocity in `band_hz` of the (acceleration) block, by Parseval on the
     /// raw spectrum, dividing each bin by (2πf)²: the block's unit times seconds.
     pub fn velocity_rms(&self, band_hz: (f64, f64)) -> f64 {
-        let df = self.df_hz();
-        let last = self.raw_power.len() - 1;
-        let lo = ((band_hz.0 / df).ceil().max(1.0) as usize).min(last + 1);
-        let hi = ((band_hz.1 / df).floor().max(0.0) as usize).min(last);
-        let mut sum = 0.0f64;
-        for (k, &p) in self.raw_power.iter().enumerate().take(hi + 1).skip(lo) {
-            let f = k as f64 * df;
-            let two = if k == last && self.n.is_multiple_of(2) {
-                1.0
-            } else {
-                2.0
-            };
-            let w = std::f64::consts::TAU * f;
-            sum += two * f64::from(p) / (w * w);
-        }
-        sum.sqrt() / self.n as f64
+        super::spectrum::velocity_rms_from_power(&self.raw_power, self.n, self.df_hz(), band_hz)
     }
 }
 

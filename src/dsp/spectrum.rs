@@ -107,23 +107,31 @@ pub fn velocity_rms(fft: &mut FftEngine, accel: &[f32], fs_hz: f64, band_hz: (f6
     let mut buf = accel.to_vec();
     let mut spec = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
     fft.rfft(&mut buf, &mut spec);
-    let df = fs_hz / n as f64;
-    let last = spec.len() - 1;
+    let power: Vec<f32> = spec.iter().map(|c| c.norm_sqr()).collect();
+    velocity_rms_from_power(&power, n, fs_hz / n as f64, band_hz)
+}
+
+/// RMS of the velocity in `band_hz` from |X|² of an `n`-sample acceleration block's
+/// real FFT (bins `df_hz` apart), each bin divided by (2πf)²: the block's unit times
+/// seconds.
+pub fn velocity_rms_from_power(power: &[f32], n: usize, df_hz: f64, band_hz: (f64, f64)) -> f64 {
+    if power.len() < 2 || n == 0 {
+        return 0.0;
+    }
+    let last = power.len() - 1;
+    let lo = ((band_hz.0 / df_hz).ceil().max(1.0) as usize).min(last + 1);
+    let hi = ((band_hz.1 / df_hz).floor().max(0.0) as usize).min(last);
     let mut sum = 0.0f64;
-    for (k, c) in spec.iter().enumerate().skip(1) {
-        let f = k as f64 * df;
-        if f < band_hz.0 || f > band_hz.1 {
-            continue;
-        }
+    for (k, &p) in power.iter().enumerate().take(hi + 1).skip(lo) {
         let two = if k == last && n.is_multiple_of(2) {
             1.0
         } else {
             2.0
         };
-        let w = std::f64::consts::TAU * f;
-        sum += two * f64::from(c.norm_sqr()) / (w * w);
+        let w = std::f64::consts::TAU * k as f64 * df_hz;
+        sum += two * f64::from(p) / (w * w);
     }
-    (sum).sqrt() / n as f64
+    sum.sqrt() / n as f64
 }
 
 #[cfg(test)]

@@ -156,6 +156,21 @@ impl Analyzer {
         shaft_hz: f64,
         bearing: &BearingGeometry,
     ) -> Report {
+        self.analyze_reusing(x, fs_hz, shaft_hz, bearing, None)
+    }
+
+    /// As [`Analyzer::analyze`], but with the kurtogram of an earlier window of the same
+    /// channel instead of a new one (when it is given): the demodulation band is refreshed
+    /// every few windows, not every window, as DESIGN.md section 4 step 3 allows. A
+    /// kurtogram computed for another sample rate is not reused.
+    pub fn analyze_reusing(
+        &mut self,
+        x: &[f32],
+        fs_hz: f64,
+        shaft_hz: f64,
+        bearing: &BearingGeometry,
+        reuse: Option<&Kurtogram>,
+    ) -> Report {
         let frequencies = bearing.orders().at(shaft_hz);
         let stats = TimeStats::of(x);
         let mut report = Report {
@@ -223,7 +238,13 @@ impl Analyzer {
             // spectral kurtosis of a repetitive fault is as plain in a second as in ten,
             // and the tree is most of the cost of a block.
             let kn = self.settings.kurtogram_samples.min(x.len());
-            let k = if kn < x.len() {
+            let same_rate = |k: &&Kurtogram| {
+                let top = k.cells.iter().map(|c| c.band.hi_hz).fold(0.0, f64::max);
+                (top - nyq).abs() <= 1e-9 * nyq
+            };
+            let k = if let Some(k) = reuse.filter(same_rate) {
+                k.clone()
+            } else if kn < x.len() {
                 let start = (x.len() - kn) / 2;
                 match whiten(&mut self.fft, fs_hz, &x[start..start + kn]) {
                     Some(sub) => kurtogram(&mut self.fft, &sub, &lv),
@@ -708,6 +729,31 @@ mod tests {
         // Ball: strikes at 2xBSF, carried through the load zone by the cage.
         let r = verdict(&fault(2.0 * f.bsf_hz, f.ftf_hz, 0.8, 3), "cwru-6205");
         assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+    }
+
+    #[test]
+    fn a_reused_kurtogram_gives_the_same_report_and_one_of_another_rate_is_not_reused() {
+        let cat = Catalogue::builtin();
+        let b = cat.get("cwru-6205").unwrap();
+        let f = b.orders().at(SHAFT_HZ);
+        let x = fault(f.bpfi_hz, SHAFT_HZ, 0.8, 2);
+        let mut a = Analyzer::new(Settings::default());
+        let fresh = a.analyze(&x, FS, SHAFT_HZ, b);
+        let k = fresh.kurtogram.clone().unwrap();
+        let before = a.transforms();
+        let reused = a.analyze_reusing(&x, FS, SHAFT_HZ, b, Some(&k));
+        let cheap = a.transforms() - before;
+        assert_eq!(reused.verdict.class, fresh.verdict.class);
+        assert_eq!(reused.verdict.score, fresh.verdict.score);
+        let before = a.transforms();
+        a.analyze(&x, FS, SHAFT_HZ, b);
+        let full = a.transforms() - before;
+        assert!(cheap < full, "reuse {cheap} transforms, fresh {full}");
+        // At half the rate the old tree's bands reach past Nyquist: computed anew.
+        let r = a.analyze_reusing(&x[..60_000], FS / 2.0, SHAFT_HZ / 2.0, b, Some(&k));
+        let top = |k: &Kurtogram| k.cells.iter().map(|c| c.band.hi_hz).fold(0.0, f64::max);
+        assert_eq!(top(&k), FS / 2.0);
+        assert_eq!(top(r.kurtogram.as_ref().unwrap()), FS / 4.0);
     }
 
     #[test]

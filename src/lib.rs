@@ -11,6 +11,9 @@
 //!   kurtogram, cepstrum pre-whitening, statistics, peak search, integration, resampling.
 //! - [`diagnosis`]: defect-line indicators against the local floor, and the verdict.
 //! - [`sim`]: the two-rotor / ball-bearing / gear-coupling model, solved by RK4.
+//! - [`signatures`]: the fault-signature library built from `sim`, its file format, and
+//!   matching a report against it.
+//! - [`config`]: the daemon's TOML schema, defaults and validation.
 //!
 //! Edge (I/O):
 //! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers.
@@ -18,6 +21,7 @@
 
 pub mod bearing;
 pub mod cli;
+pub mod config;
 pub mod diagnosis;
 pub mod dsp;
 pub mod ingest;

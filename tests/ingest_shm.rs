@@ -302,6 +302,7 @@ fn c_a_publisher_killed_with_sigkill_goes_stale_and_its_successor_recovers() {
         scale_to_mps2: vec![9.80665],
         ring_capacity: 8192,
         stale_after: Duration::from_millis(300),
+        own_signals: true,
     })
     .unwrap();
     let publish = || {

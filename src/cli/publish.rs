@@ -484,6 +484,7 @@ pub fn check(a: &IngestCheckArgs) -> Result<ExitCode> {
         scale_to_mps2: vec![1.0; a.channels as usize],
         ring_capacity: 1 << 16,
         stale_after: Duration::from_millis(a.stale_after_ms.max(1)),
+        own_signals: true,
     })
     .map_err(|e| match e {
         crate::ingest::stream::IngestError::Config { .. } => usage(e.to_string()),

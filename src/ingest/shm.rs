@@ -90,6 +90,15 @@ fn init_logging() {
     ONCE.call_once(|| set_log_level_from_env_or(LogLevel::Error));
 }
 
+/// The iceoryx2 signal handling for `own_signals`.
+pub(crate) fn signal_mode(own_signals: bool) -> SignalHandlingMode {
+    if own_signals {
+        SignalHandlingMode::HandleTerminationRequests
+    } else {
+        SignalHandlingMode::Disabled
+    }
+}
+
 type FrameService = PortFactory<ipc::Service, [f32], FrameHeader>;
 
 /// The node and both services of a stream, opened or created with the settings every
@@ -101,7 +110,7 @@ struct Endpoint {
 }
 
 impl Endpoint {
-    fn open(stream: &str, role: &str) -> Result<Endpoint, ShmError> {
+    fn open(stream: &str, role: &str, signals: SignalHandlingMode) -> Result<Endpoint, ShmError> {
         init_logging();
         check_stream_name(stream).map_err(|m| ShmError {
             context: "opening the stream".into(),
@@ -111,6 +120,7 @@ impl Endpoint {
             .map_err(err(format!("naming the {role} node")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
+            .signal_handling_mode(signals)
             .create::<ipc::Service>()
             .map_err(err(format!("creating the iceoryx2 node of the {role}")))?;
         let name = service_name(stream);
@@ -183,7 +193,11 @@ impl FramePublisher {
     /// [`ShmError`] when the name is invalid, or iceoryx2 refuses the node, a service (for
     /// instance one created with other settings) or a port.
     pub fn new(stream: &str, opts: PublisherOptions) -> Result<FramePublisher, ShmError> {
-        let ep = Endpoint::open(stream, "publisher")?;
+        let ep = Endpoint::open(
+            stream,
+            "publisher",
+            SignalHandlingMode::HandleTerminationRequests,
+        )?;
         let dropped = Arc::new(AtomicU64::new(0));
         let counter = Arc::clone(&dropped);
         let max_block = opts.max_block;
@@ -313,12 +327,15 @@ impl std::fmt::Debug for FrameSubscriber {
 }
 
 impl FrameSubscriber {
-    /// Opens (or creates) the stream's services with a subscriber and a listener.
+    /// Opens (or creates) the stream's services with a subscriber and a listener. With
+    /// `own_signals`, iceoryx2 catches SIGINT and SIGTERM and the node reports them as a
+    /// termination request; without, they are left to the caller (the daemon handles them
+    /// itself and stops its threads in order).
     ///
     /// # Errors
     /// [`ShmError`] as for [`FramePublisher::new`].
-    pub fn new(stream: &str) -> Result<FrameSubscriber, ShmError> {
-        let ep = Endpoint::open(stream, "ingest")?;
+    pub fn new(stream: &str, own_signals: bool) -> Result<FrameSubscriber, ShmError> {
+        let ep = Endpoint::open(stream, "ingest", signal_mode(own_signals))?;
         let subscriber = ep
             .frames
             .subscriber_builder()

@@ -28,6 +28,9 @@ pub struct IngestConfig {
     pub ring_capacity: usize,
     /// A stream with no good frame for this long is stale.
     pub stale_after: Duration,
+    /// True: iceoryx2 catches SIGINT/SIGTERM and the thread ends on them (a command-line
+    /// tool); false: the caller handles signals and calls [`Ingest::stop`] (the daemon).
+    pub own_signals: bool,
 }
 
 /// Counters of one stream, updated by the ingest thread, read by anyone.
@@ -59,6 +62,17 @@ pub struct IngestStats {
     pub shaft_speed_bits: AtomicU64,
     /// Transport errors while receiving.
     pub receive_errors: AtomicU64,
+    /// When the last good frame arrived, nanoseconds of [`monotonic_ns`] (0: none yet).
+    pub last_frame_at_ns: AtomicU64,
+}
+
+/// Nanoseconds since the first call in this process, on the monotonic clock: the time
+/// base of [`IngestStats::last_frame_at_ns`] and of the daemon's latency figures.
+pub fn monotonic_ns() -> u64 {
+    static EPOCH: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+    let e = *EPOCH.get_or_init(Instant::now);
+    // At least 1, so that 0 keeps meaning "never".
+    (e.elapsed().as_nanos() as u64).max(1)
 }
 
 /// A plain copy of [`IngestStats`], for printing.
@@ -356,6 +370,7 @@ impl State<'_> {
         s.samples_per_channel
             .fetch_add(u64::from(h.samples_per_channel), Ordering::Relaxed);
         s.frames.fetch_add(1, Ordering::Relaxed);
+        s.last_frame_at_ns.store(monotonic_ns(), Ordering::Release);
         self.last_good = Instant::now();
         if s.stale.swap(false, Ordering::Relaxed) {
             s.recoveries.fetch_add(1, Ordering::Relaxed);
@@ -387,8 +402,9 @@ fn run(
         source,
     };
     let setup = || -> Result<_, ShmError> {
-        let sub = FrameSubscriber::new(&cfg.stream)?;
+        let sub = FrameSubscriber::new(&cfg.stream, cfg.own_signals)?;
         let ws = WaitSetBuilder::new()
+            .signal_handling_mode(super::shm::signal_mode(cfg.own_signals))
             .create::<ipc::Service>()
             .map_err(|e| ShmError {
                 context: "creating the WaitSet".into(),
@@ -478,6 +494,7 @@ mod tests {
             scale_to_mps2: vec![1.0, 1.0],
             ring_capacity: 4096,
             stale_after: Duration::from_secs(1),
+            own_signals: true,
         }
     }
 

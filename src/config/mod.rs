@@ -1,0 +1,734 @@
+//! The daemon's configuration: the TOML schema of `rotorwatch serve --config FILE`, its
+//! defaults, the embedded demo configuration, and a validation that reports every problem
+//! at once, each with its key path (`channels[2].bearing: ...`), before anything starts.
+//!
+//! Pure: the file is read by the caller; this module turns text into a checked value.
+//!
+//! ```toml
+//! data_dir = "/var/lib/rotorwatch"
+//!
+//! [http]
+//! bind = "127.0.0.1:8080"
+//!
+//! [analysis]
+//! window = 65536          # samples, a power of two
+//! hop = 16384             # samples between reports
+//!
+//! [[streams]]
+//! name = "rig1"           # iceoryx2 service rotorwatch/rig1
+//! channels = 2
+//! sample_rate_hz = 25600
+//!
+//! [[channels]]
+//! id = "rig1-de"
+//! stream = "rig1"
+//! index = 0
+//! machine = "compressor-1"
+//! bearing = "cwru-6205"
+//! unit = "g"
+//! speed = { source = "tachometer", fallback_rpm = 1797 }
+//! ```
+
+use crate::bearing::Catalogue;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::PathBuf;
+
+/// The whole configuration of one daemon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServeConfig {
+    /// Where the daemon keeps its state (signature library, alarm database).
+    #[serde(default = "default_data_dir")]
+    pub data_dir: PathBuf,
+    /// The HTTP server.
+    #[serde(default)]
+    pub http: HttpConfig,
+    /// How every channel is analysed (a channel may override the band).
+    #[serde(default)]
+    pub analysis: AnalysisConfig,
+    /// The shared-memory streams to subscribe to.
+    #[serde(default)]
+    pub streams: Vec<StreamConfig>,
+    /// The sensors, each a channel of a stream.
+    #[serde(default)]
+    pub channels: Vec<ChannelConfig>,
+}
+
+fn default_data_dir() -> PathBuf {
+    PathBuf::from("rotorwatch-data")
+}
+
+/// The HTTP server.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HttpConfig {
+    /// Address and port to listen on (default 127.0.0.1:8080: local only).
+    #[serde(default = "default_bind")]
+    pub bind: String,
+}
+
+fn default_bind() -> String {
+    "127.0.0.1:8080".into()
+}
+
+impl Default for HttpConfig {
+    fn default() -> Self {
+        HttpConfig {
+            bind: default_bind(),
+        }
+    }
+}
+
+/// How windows are cut and analysed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisConfig {
+    /// Analysis threads; 0 means one per core.
+    #[serde(default)]
+    pub threads: usize,
+    /// Window length, samples (a power of two, default 65536).
+    #[serde(default = "default_window")]
+    pub window: usize,
+    /// Samples between two windows of a channel (default window / 4).
+    #[serde(default)]
+    pub hop: Option<usize>,
+    /// The kurtogram (demodulation band) is computed anew every this many windows of a
+    /// channel, and reused in between (default 4).
+    #[serde(default = "default_kurtogram_every")]
+    pub kurtogram_every: u32,
+    /// Relative slip tolerance of the defect lines (default 0.02).
+    #[serde(default = "default_slip")]
+    pub slip: f64,
+    /// Harmonics tested per defect family (default 3).
+    #[serde(default = "default_harmonics")]
+    pub harmonics: u32,
+    /// Family-wise false-alarm probability of a line test (default 0.001).
+    #[serde(default = "default_false_alarm")]
+    pub false_alarm: f64,
+    /// A fixed demodulation band `[lo, hi]`, Hz, instead of the kurtogram's.
+    #[serde(default)]
+    pub band_hz: Option<[f64; 2]>,
+}
+
+fn default_window() -> usize {
+    65_536
+}
+fn default_kurtogram_every() -> u32 {
+    4
+}
+fn default_slip() -> f64 {
+    0.02
+}
+fn default_harmonics() -> u32 {
+    3
+}
+fn default_false_alarm() -> f64 {
+    0.001
+}
+
+impl Default for AnalysisConfig {
+    fn default() -> Self {
+        AnalysisConfig {
+            threads: 0,
+            window: default_window(),
+            hop: None,
+            kurtogram_every: default_kurtogram_every(),
+            slip: default_slip(),
+            harmonics: default_harmonics(),
+            false_alarm: default_false_alarm(),
+            band_hz: None,
+        }
+    }
+}
+
+impl AnalysisConfig {
+    /// The hop in samples.
+    pub fn hop(&self) -> usize {
+        self.hop.unwrap_or(self.window / 4).max(1)
+    }
+}
+
+/// One shared-memory stream (one iceoryx2 service, one publisher at a time).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamConfig {
+    /// Stream name: the service is `rotorwatch/<name>`.
+    pub name: String,
+    /// Channels in every frame.
+    pub channels: u32,
+    /// Sample rate every frame must carry, Hz (default: the first good frame's, and no
+    /// change after it).
+    #[serde(default)]
+    pub sample_rate_hz: Option<f64>,
+    /// Largest samples per channel in one frame (default 65536).
+    #[serde(default = "default_max_frame")]
+    pub max_frame_samples: u32,
+    /// A stream with no good frame for this long is stale, ms (default 2000).
+    #[serde(default = "default_stale_ms")]
+    pub stale_after_ms: u64,
+}
+
+fn default_max_frame() -> u32 {
+    65_536
+}
+fn default_stale_ms() -> u64 {
+    2_000
+}
+
+/// The unit a channel is published in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Unit {
+    /// Metres per second squared.
+    #[serde(rename = "m/s^2", alias = "m/s2")]
+    MetresPerSecondSquared,
+    /// Standard gravity, 9.80665 m/s².
+    #[serde(rename = "g")]
+    G,
+}
+
+impl Unit {
+    /// The factor from this unit to m/s².
+    pub fn to_mps2(self) -> f64 {
+        match self {
+            Unit::MetresPerSecondSquared => 1.0,
+            Unit::G => 9.80665,
+        }
+    }
+}
+
+/// Where a channel's shaft speed comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "source", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SpeedSource {
+    /// A constant speed.
+    Fixed {
+        /// Shaft speed, r/min.
+        rpm: f64,
+    },
+    /// The tachometer value the publisher puts in each frame header; `fallback_rpm` while
+    /// no frame carries one.
+    Tachometer {
+        /// Speed to use while the header has none, r/min.
+        #[serde(default)]
+        fallback_rpm: Option<f64>,
+    },
+    /// Estimated from the spectrum of each window: the shaft-harmonic comb that fits best
+    /// within `tolerance` (relative) of `nominal_rpm`.
+    Estimate {
+        /// Nominal speed, r/min.
+        nominal_rpm: f64,
+        /// Relative search range around it (default 0.05).
+        #[serde(default = "default_speed_tolerance")]
+        tolerance: f64,
+    },
+}
+
+fn default_speed_tolerance() -> f64 {
+    0.05
+}
+
+/// One sensor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelConfig {
+    /// Channel id: in URLs and metric labels (letters, digits, '_', '-', '.').
+    pub id: String,
+    /// The stream that carries it.
+    pub stream: String,
+    /// Its index among the stream's channels, from 0.
+    pub index: u32,
+    /// The machine it is mounted on (a metric label).
+    #[serde(default)]
+    pub machine: String,
+    /// The bearing it watches: a name of the catalogue (`config/bearings.toml`).
+    pub bearing: String,
+    /// The published unit.
+    #[serde(default = "default_unit")]
+    pub unit: Unit,
+    /// An extra factor applied after the unit (a sensitivity correction), default 1.
+    #[serde(default = "default_scale")]
+    pub scale: f64,
+    /// The shaft speed.
+    pub speed: SpeedSource,
+    /// A fixed demodulation band for this channel, Hz.
+    #[serde(default)]
+    pub band_hz: Option<[f64; 2]>,
+}
+
+fn default_unit() -> Unit {
+    Unit::MetresPerSecondSquared
+}
+fn default_scale() -> f64 {
+    1.0
+}
+
+impl ChannelConfig {
+    /// The factor from published samples to m/s².
+    pub fn scale_to_mps2(&self) -> f64 {
+        self.unit.to_mps2() * self.scale
+    }
+}
+
+/// One problem of a configuration, at a key path.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Problem {
+    /// Where: `channels[1].speed.rpm`.
+    pub path: String,
+    /// What is wrong and what would be right.
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.path, self.message)
+    }
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Not TOML of this schema (a syntax error, an unknown key, a wrong type).
+    #[error("{0}")]
+    Parse(String),
+    /// Well-formed, but with problems; every one is listed.
+    #[error("{} problem(s):\n  {}", .0.len(), .0.iter().map(|p| p.to_string()).collect::<Vec<_>>().join("\n  "))]
+    Invalid(Vec<Problem>),
+}
+
+/// Largest window accepted (2^20 samples, 41 s at 25.6 kHz).
+pub const MAX_WINDOW: usize = 1 << 20;
+/// Smallest window accepted.
+pub const MIN_WINDOW: usize = 4096;
+
+/// The same rule as the stream names of the transport: letters, digits, '_', '-', '.'.
+fn bad_name_char(s: &str) -> Option<char> {
+    s.chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')))
+}
+
+impl ServeConfig {
+    /// Parses and validates `text`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] with the TOML error (line, column, key) or
+    /// [`ConfigError::Invalid`] with every problem found.
+    pub fn from_toml(text: &str, catalogue: &Catalogue) -> Result<ServeConfig, ConfigError> {
+        let cfg: ServeConfig =
+            toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let problems = cfg.validate(catalogue);
+        if problems.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(ConfigError::Invalid(problems))
+        }
+    }
+
+    /// The demo: one stream `stream` of two channels of the paper's compressor rotor at
+    /// 600 r/min, sampled at 25.6 kHz, with the tachometer in the header. Channel 0 stays
+    /// healthy; channel 1's bearing develops a ball defect.
+    pub fn demo(stream: &str) -> ServeConfig {
+        let channel = |id: &str, index: u32| ChannelConfig {
+            id: id.into(),
+            stream: stream.into(),
+            index,
+            machine: "demo-compressor".into(),
+            bearing: "paper".into(),
+            unit: Unit::MetresPerSecondSquared,
+            scale: 1.0,
+            speed: SpeedSource::Tachometer {
+                fallback_rpm: Some(600.0),
+            },
+            band_hz: None,
+        };
+        ServeConfig {
+            data_dir: default_data_dir(),
+            http: HttpConfig::default(),
+            analysis: AnalysisConfig::default(),
+            streams: vec![StreamConfig {
+                name: stream.into(),
+                channels: 2,
+                sample_rate_hz: Some(25_600.0),
+                max_frame_samples: 4096,
+                stale_after_ms: default_stale_ms(),
+            }],
+            channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
+        }
+    }
+
+    /// The stream named `name`.
+    pub fn stream(&self, name: &str) -> Option<&StreamConfig> {
+        self.streams.iter().find(|s| s.name == name)
+    }
+
+    /// Every problem of the configuration, in key order.
+    pub fn validate(&self, catalogue: &Catalogue) -> Vec<Problem> {
+        let mut out = Vec::new();
+        let mut bad = |path: String, message: String| out.push(Problem { path, message });
+        if self.data_dir.as_os_str().is_empty() {
+            bad("data_dir".into(), "must not be empty".into());
+        }
+        if self.http.bind.parse::<std::net::SocketAddr>().is_err() {
+            bad(
+                "http.bind".into(),
+                format!(
+                    "{:?} is not an address:port such as 127.0.0.1:8080",
+                    self.http.bind
+                ),
+            );
+        }
+        let a = &self.analysis;
+        if a.threads > 256 {
+            bad(
+                "analysis.threads".into(),
+                format!("{} threads; at most 256 (0 = one per core)", a.threads),
+            );
+        }
+        if !a.window.is_power_of_two() || !(MIN_WINDOW..=MAX_WINDOW).contains(&a.window) {
+            bad(
+                "analysis.window".into(),
+                format!(
+                    "{} samples; must be a power of two from {MIN_WINDOW} to {MAX_WINDOW}",
+                    a.window
+                ),
+            );
+        }
+        if let Some(h) = a.hop
+            && (h == 0 || h > a.window)
+        {
+            bad(
+                "analysis.hop".into(),
+                format!("{h} samples; must be from 1 to the window ({})", a.window),
+            );
+        }
+        if a.kurtogram_every == 0 {
+            bad(
+                "analysis.kurtogram_every".into(),
+                "must be at least 1".into(),
+            );
+        }
+        if !(a.slip > 0.0 && a.slip <= 0.2) {
+            bad(
+                "analysis.slip".into(),
+                format!("{}; must be in (0, 0.2]", a.slip),
+            );
+        }
+        if !(1..=10).contains(&a.harmonics) {
+            bad(
+                "analysis.harmonics".into(),
+                format!("{}; must be 1 to 10", a.harmonics),
+            );
+        }
+        if !(a.false_alarm > 0.0 && a.false_alarm < 0.5) {
+            bad(
+                "analysis.false_alarm".into(),
+                format!("{}; must be a probability in (0, 0.5)", a.false_alarm),
+            );
+        }
+        if let Some(b) = a.band_hz {
+            check_band(&mut bad, "analysis.band_hz", b);
+        }
+        if self.streams.is_empty() {
+            bad(
+                "streams".into(),
+                "no stream: add at least one [[streams]] table".into(),
+            );
+        }
+        for (i, s) in self.streams.iter().enumerate() {
+            let p = |k: &str| format!("streams[{i}].{k}");
+            if s.name.is_empty() || s.name.len() > 200 {
+                bad(p("name"), "must be 1 to 200 characters".into());
+            } else if let Some(c) = bad_name_char(&s.name) {
+                bad(
+                    p("name"),
+                    format!(
+                        "{:?} has {c:?}; use letters, digits, '_', '-' or '.'",
+                        s.name
+                    ),
+                );
+            }
+            if self.streams[..i].iter().any(|o| o.name == s.name) {
+                bad(
+                    p("name"),
+                    format!("{:?} is used by an earlier stream", s.name),
+                );
+            }
+            if !(1..=4096).contains(&s.channels) {
+                bad(p("channels"), format!("{}; must be 1 to 4096", s.channels));
+            }
+            if let Some(r) = s.sample_rate_hz
+                && !(r.is_finite() && r > 0.0)
+            {
+                bad(
+                    p("sample_rate_hz"),
+                    format!("{r}; must be a positive rate in Hz"),
+                );
+            }
+            if s.max_frame_samples == 0 {
+                bad(p("max_frame_samples"), "must be at least 1".into());
+            }
+            if s.stale_after_ms == 0 {
+                bad(p("stale_after_ms"), "must be at least 1 ms".into());
+            }
+            if !self.channels.iter().any(|c| c.stream == s.name) {
+                bad(p("name"), format!("no channel reads stream {:?}", s.name));
+            }
+        }
+        if self.channels.is_empty() {
+            bad(
+                "channels".into(),
+                "no channel: add at least one [[channels]] table".into(),
+            );
+        }
+        for (i, c) in self.channels.iter().enumerate() {
+            let p = |k: &str| format!("channels[{i}].{k}");
+            if c.id.is_empty() || c.id.len() > 100 {
+                bad(p("id"), "must be 1 to 100 characters".into());
+            } else if let Some(ch) = bad_name_char(&c.id) {
+                bad(
+                    p("id"),
+                    format!(
+                        "{:?} has {ch:?}; use letters, digits, '_', '-' or '.'",
+                        c.id
+                    ),
+                );
+            }
+            if self.channels[..i].iter().any(|o| o.id == c.id) {
+                bad(p("id"), format!("{:?} is used by an earlier channel", c.id));
+            }
+            match self.stream(&c.stream) {
+                None => bad(
+                    p("stream"),
+                    format!(
+                        "no stream {:?}; streams are: {}",
+                        c.stream,
+                        self.streams
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ),
+                Some(s) => {
+                    if c.index >= s.channels {
+                        bad(
+                            p("index"),
+                            format!(
+                                "{}; stream {:?} has channels 0 to {}",
+                                c.index,
+                                s.name,
+                                s.channels.saturating_sub(1)
+                            ),
+                        );
+                    }
+                    if let Some(o) = self.channels[..i]
+                        .iter()
+                        .find(|o| o.stream == c.stream && o.index == c.index)
+                    {
+                        bad(
+                            p("index"),
+                            format!(
+                                "channel {} of {:?} is already {:?}",
+                                c.index, c.stream, o.id
+                            ),
+                        );
+                    }
+                }
+            }
+            if catalogue.get(&c.bearing).is_none() {
+                bad(
+                    p("bearing"),
+                    format!(
+                        "{:?} is not in the catalogue; known: {}",
+                        c.bearing,
+                        catalogue.names().join(", ")
+                    ),
+                );
+            }
+            if !(c.scale.is_finite() && c.scale != 0.0) {
+                bad(
+                    p("scale"),
+                    format!("{}; must be a finite, non-zero factor", c.scale),
+                );
+            }
+            let rpm_ok = |v: f64| v.is_finite() && v > 0.0 && v <= 1.0e6;
+            match c.speed {
+                SpeedSource::Fixed { rpm } if !rpm_ok(rpm) => {
+                    bad(
+                        p("speed.rpm"),
+                        format!("{rpm}; must be a positive speed in r/min"),
+                    );
+                }
+                SpeedSource::Tachometer {
+                    fallback_rpm: Some(v),
+                } if !rpm_ok(v) => {
+                    bad(
+                        p("speed.fallback_rpm"),
+                        format!("{v}; must be a positive speed in r/min"),
+                    );
+                }
+                SpeedSource::Estimate {
+                    nominal_rpm,
+                    tolerance,
+                } => {
+                    if !rpm_ok(nominal_rpm) {
+                        bad(
+                            p("speed.nominal_rpm"),
+                            format!("{nominal_rpm}; must be a positive speed in r/min"),
+                        );
+                    }
+                    if !(tolerance > 0.0 && tolerance <= 0.3) {
+                        bad(
+                            p("speed.tolerance"),
+                            format!("{tolerance}; must be in (0, 0.3]"),
+                        );
+                    }
+                }
+                _ => {}
+            }
+            if let Some(b) = c.band_hz {
+                check_band(&mut bad, &p("band_hz"), b);
+            }
+        }
+        out
+    }
+}
+
+fn check_band(bad: &mut impl FnMut(String, String), path: &str, b: [f64; 2]) {
+    if !(b[0].is_finite() && b[1].is_finite() && b[0] >= 0.0 && b[1] > b[0]) {
+        bad(
+            path.into(),
+            format!(
+                "[{}, {}]; must be [lo, hi] in Hz with 0 <= lo < hi",
+                b[0], b[1]
+            ),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+data_dir = "/var/lib/rotorwatch"
+[http]
+bind = "0.0.0.0:9000"
+[analysis]
+window = 32768
+hop = 8192
+[[streams]]
+name = "rig1"
+channels = 2
+sample_rate_hz = 12000
+[[channels]]
+id = "rig1-de"
+stream = "rig1"
+index = 0
+machine = "pump-1"
+bearing = "cwru-6205"
+unit = "g"
+speed = { source = "fixed", rpm = 1797 }
+[[channels]]
+id = "rig1-fe"
+stream = "rig1"
+index = 1
+bearing = "cwru-6203"
+speed = { source = "estimate", nominal_rpm = 1800 }
+"#;
+
+    #[test]
+    fn a_good_file_parses_with_its_defaults() {
+        let c = ServeConfig::from_toml(GOOD, &Catalogue::builtin()).unwrap();
+        assert_eq!(c.analysis.hop(), 8192);
+        assert_eq!(c.analysis.kurtogram_every, 4);
+        assert_eq!(c.channels[0].scale_to_mps2(), 9.80665);
+        assert_eq!(c.channels[1].unit, Unit::MetresPerSecondSquared);
+        assert_eq!(
+            c.channels[1].speed,
+            SpeedSource::Estimate {
+                nominal_rpm: 1800.0,
+                tolerance: 0.05
+            }
+        );
+        assert_eq!(c.streams[0].stale_after_ms, 2000);
+    }
+
+    #[test]
+    fn every_problem_is_reported_with_its_path() {
+        let text = GOOD
+            .replace("window = 32768", "window = 30000")
+            .replace("bind = \"0.0.0.0:9000\"", "bind = \"localhost\"")
+            .replace("bearing = \"cwru-6203\"", "bearing = \"6203\"")
+            .replace("index = 1", "index = 0")
+            .replace("rpm = 1797", "rpm = -5");
+        let Err(ConfigError::Invalid(p)) = ServeConfig::from_toml(&text, &Catalogue::builtin())
+        else {
+            panic!("accepted");
+        };
+        let paths: Vec<&str> = p.iter().map(|p| p.path.as_str()).collect();
+        assert_eq!(
+            paths,
+            [
+                "http.bind",
+                "analysis.window",
+                "channels[0].speed.rpm",
+                "channels[1].index",
+                "channels[1].bearing"
+            ],
+            "{p:?}"
+        );
+        assert!(p[4].message.contains("cwru-6205"), "lists the known names");
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_are_parse_errors_that_name_the_key() {
+        let e = ServeConfig::from_toml(
+            &GOOD.replace("hop = 8192", "hopp = 8192"),
+            &Catalogue::builtin(),
+        )
+        .unwrap_err();
+        assert!(matches!(e, ConfigError::Parse(_)));
+        assert!(e.to_string().contains("hopp"), "{e}");
+        let e = ServeConfig::from_toml(
+            &GOOD.replace("channels = 2", "channels = \"two\""),
+            &Catalogue::builtin(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("channels"), "{e}");
+        let e = ServeConfig::from_toml(
+            &GOOD.replace("source = \"fixed\"", "source = \"guess\""),
+            &Catalogue::builtin(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("guess"), "{e}");
+    }
+
+    #[test]
+    fn streams_without_channels_and_channels_without_streams_are_named() {
+        let text = GOOD.replace(
+            "stream = \"rig1\"\nindex = 1",
+            "stream = \"rig2\"\nindex = 1",
+        );
+        let Err(ConfigError::Invalid(p)) = ServeConfig::from_toml(&text, &Catalogue::builtin())
+        else {
+            panic!("accepted");
+        };
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert_eq!(p[0].path, "channels[1].stream");
+        let Err(ConfigError::Invalid(p)) =
+            ServeConfig::from_toml("[http]\nbind = \"127.0.0.1:1\"\n", &Catalogue::builtin())
+        else {
+            panic!("accepted");
+        };
+        assert_eq!(p.len(), 2);
+    }
+
+    #[test]
+    fn the_demo_is_valid() {
+        assert_eq!(
+            ServeConfig::demo("demo-1").validate(&Catalogue::builtin()),
+            vec![]
+        );
+    }
+}

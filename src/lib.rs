@@ -17,6 +17,10 @@
 //!
 //! Edge (I/O):
 //! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers.
+//! - [`monitor`]: per-stream ingest, window scheduling and the analysis pool.
+//! - [`metrics`]: the Prometheus registry.
+//! - [`http`]: the axum API and the spectrum viewer.
+//! - [`runtime`]: wiring, the demo publisher, signals and shutdown.
 //! - [`cli`]: the subcommands of the binary.
 
 pub mod bearing;
@@ -24,5 +28,9 @@ pub mod cli;
 pub mod config;
 pub mod diagnosis;
 pub mod dsp;
+pub mod http;
 pub mod ingest;
+pub mod metrics;
+pub mod monitor;
+pub mod runtime;
 pub mod sim;

@@ -230,6 +230,7 @@ fn b_every_malformed_frame_through_shared_memory_is_rejected_by_reason() {
         PublisherOptions {
             max_block: Duration::from_secs(5),
             max_frame_len: 1024,
+            own_signals: true,
         },
     )
     .unwrap();
@@ -388,6 +389,7 @@ fn d_the_publisher_does_not_block_on_a_subscriber_killed_with_sigkill() {
         PublisherOptions {
             max_block: Duration::from_millis(20),
             max_frame_len: 64,
+            own_signals: true,
         },
     )
     .unwrap();

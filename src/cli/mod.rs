@@ -5,6 +5,7 @@
 pub mod analyze;
 pub mod plot;
 pub mod publish;
+pub mod serve;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -30,6 +31,10 @@ pub enum Command {
     Publish(publish::PublishArgs),
     /// Subscribe to a shared-memory stream, validate and count its frames (DAQ check).
     IngestCheck(publish::IngestCheckArgs),
+    /// Run the daemon: ingest, sliding-window analysis of every channel, HTTP API, metrics.
+    Serve(serve::ServeArgs),
+    /// Check a daemon configuration file: every problem with its key path.
+    CheckConfig(serve::CheckConfigArgs),
 }
 
 /// An error that carries its own exit code (2 for bad input, 1 otherwise).
@@ -48,6 +53,8 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args),
         Command::Publish(args) => publish::run(args),
         Command::IngestCheck(args) => publish::check(args),
+        Command::Serve(args) => serve::run(args),
+        Command::CheckConfig(args) => serve::check(args),
     };
     match result {
         Ok(code) => code,

@@ -313,6 +313,7 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
         PublisherOptions {
             max_block: Duration::from_millis(a.max_block_ms),
             max_frame_len: n * nch,
+            own_signals: true,
         },
     )
     .context("opening the stream")?;

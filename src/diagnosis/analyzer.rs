@@ -5,6 +5,7 @@
 
 use super::evidence::{evidence, mean_from_median};
 use super::lines::{LineCheck, LineKind, SearchSettings, check_lines};
+use super::speed::estimate_shaft_hz;
 use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
 use crate::bearing::{BearingGeometry, DefectFrequencies, Family};
 use crate::dsp::envelope::{SesScratch, ses, whiten};
@@ -72,6 +73,9 @@ pub struct Report {
     pub fs_hz: f64,
     /// Shaft speed, Hz.
     pub shaft_hz: f64,
+    /// How the speed was estimated, when it was (empty for a known speed).
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub speed_note: String,
     /// The bearing's defect frequencies at that speed.
     pub frequencies: DefectFrequencies,
     /// Time statistics of the block (in its unit).
@@ -112,6 +116,7 @@ pub struct Analyzer {
     fft: FftEngine,
     ses_scratch: SesScratch,
     median_scratch: Vec<f32>,
+    last_white: Option<crate::dsp::Whitened>,
     /// The settings in force.
     pub settings: Settings,
 }
@@ -171,12 +176,32 @@ impl Analyzer {
         bearing: &BearingGeometry,
         reuse: Option<&Kurtogram>,
     ) -> Report {
-        let frequencies = bearing.orders().at(shaft_hz);
+        self.analyze_with(x, fs_hz, Speed::Known(shaft_hz), bearing, reuse)
+    }
+
+    /// The whole analysis, with the shaft speed either known or estimated from the
+    /// block's own spectrum (the shaft-harmonic comb near a nominal speed; the nominal
+    /// speed when no comb stands out, said in [`Report::speed_note`]), and optionally the
+    /// kurtogram of an earlier window (see [`Analyzer::analyze_reusing`]).
+    pub fn analyze_with(
+        &mut self,
+        x: &[f32],
+        fs_hz: f64,
+        speed: Speed,
+        bearing: &BearingGeometry,
+        reuse: Option<&Kurtogram>,
+    ) -> Report {
+        self.last_white = None;
+        let nominal = match speed {
+            Speed::Known(v) => v,
+            Speed::Estimate { nominal_hz, .. } => nominal_hz,
+        };
         let stats = TimeStats::of(x);
         let mut report = Report {
             fs_hz,
-            shaft_hz,
-            frequencies,
+            shaft_hz: nominal,
+            speed_note: String::new(),
+            frequencies: bearing.orders().at(nominal),
             stats,
             velocity_rms: 0.0,
             kurtogram: None,
@@ -201,6 +226,35 @@ impl Analyzer {
             report.verdict.summary = "no signal: block too short".into();
             return report;
         };
+        if let Speed::Estimate {
+            nominal_hz,
+            tolerance,
+        } = speed
+        {
+            match estimate_shaft_hz(
+                &white.raw_power,
+                white.df_hz(),
+                nominal_hz,
+                tolerance,
+                &mut self.median_scratch,
+            ) {
+                Some(e) => {
+                    report.shaft_hz = e.shaft_hz;
+                    report.speed_note = format!(
+                        "estimated from {} shaft harmonics, comb {:.1} dB over the floor",
+                        e.harmonics_seen, e.comb_snr_db
+                    );
+                }
+                None => {
+                    report.speed_note = format!(
+                        "no shaft-harmonic comb within {:.0} % of the nominal speed; nominal used",
+                        tolerance * 100.0
+                    );
+                }
+            }
+            report.frequencies = bearing.orders().at(report.shaft_hz);
+        }
+        let frequencies = report.frequencies;
         report.velocity_rms = white.velocity_rms(self.settings.velocity_band_hz);
         report.raw_ftf_evidence = raw_line_evidence(
             &white.raw_power,
@@ -316,8 +370,30 @@ impl Analyzer {
         let peak_threshold =
             -(self.settings.false_alarm / report.bands.len().max(1) as f64).log10();
         decide(&mut report, peak_threshold);
+        self.last_white = Some(white);
         report
     }
+
+    /// The whitened transform of the last block analysed (its raw power and phases),
+    /// from which the caller can form the block's spectrum without another FFT; `None`
+    /// when that block had no signal.
+    pub fn last_whitened(&self) -> Option<&crate::dsp::Whitened> {
+        self.last_white.as_ref()
+    }
+}
+
+/// The shaft speed of a block.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// Known (a fixed speed or a tachometer), Hz.
+    Known(f64),
+    /// To be estimated within `nominal_hz · (1 ± tolerance)`.
+    Estimate {
+        /// Nominal speed, Hz.
+        nominal_hz: f64,
+        /// Relative search range.
+        tolerance: f64,
+    },
 }
 
 /// A peak of an envelope spectrum, tested against its local floor as if it were the

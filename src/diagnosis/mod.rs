@@ -16,8 +16,9 @@
 pub mod analyzer;
 pub mod evidence;
 pub mod lines;
+pub mod speed;
 pub mod verdict;
 
-pub use analyzer::{Analyzer, Report, Settings};
+pub use analyzer::{Analyzer, Report, Settings, Speed};
 pub use lines::{LineCheck, LineKind};
 pub use verdict::{ClassEvidence, FaultClass, Verdict};

@@ -99,6 +99,38 @@ impl Whitened {
     pub fn velocity_rms(&self, band_hz: (f64, f64)) -> f64 {
         super::spectrum::velocity_rms_from_power(&self.raw_power, self.n, self.df_hz(), band_hz)
     }
+
+    /// The amplitude-corrected one-sided Hann spectrum of the block (mean removed), as
+    /// [`super::spectrum::amplitude_spectrum`] gives it, formed from the rectangular
+    /// transform without another FFT: the periodic Hann window's DFT has three bins, so
+    /// windowing is the convolution X_w[k] = X[k]/2 − (X[k−1] + X[k+1])/4, and X[k] is the
+    /// whitened phase times the square root of the raw power. The Nyquist bin's sign is
+    /// not kept by the whitening, so the top bin reads as if it were zero.
+    pub fn hann_amplitude(&self) -> Vec<f32> {
+        let m = self.bins.len();
+        let x = |k: usize| -> Complex32 {
+            if k == 0 || (k == m - 1 && self.n.is_multiple_of(2)) {
+                Complex32::new(0.0, 0.0)
+            } else {
+                self.bins[k] * self.raw_power[k].sqrt()
+            }
+        };
+        // Gain of the periodic Hann window: n/2; one-sided: twice, but for DC and Nyquist.
+        let gain = self.n as f32 / 2.0;
+        (0..m)
+            .map(|k| {
+                let below = if k == 0 { x(1).conj() } else { x(k - 1) };
+                let above = if k + 1 < m { x(k + 1) } else { x(k - 1).conj() };
+                let w = x(k) * 0.5 - (below + above) * 0.25;
+                let two = if k == 0 || (k == m - 1 && self.n.is_multiple_of(2)) {
+                    1.0
+                } else {
+                    2.0
+                };
+                two * w.norm() / gain
+            })
+            .collect()
+    }
 }
 
 /// Whitens a block (see [`Whitened`]). Returns `None` for a block of fewer than 16
@@ -301,6 +333,29 @@ pub fn ses(
 mod tests {
     use super::*;
     use crate::dsp::test_util::{Lcg, impulse_train};
+
+    #[test]
+    fn the_hann_spectrum_from_the_whitened_transform_equals_the_direct_one() {
+        let mut rng = crate::dsp::test_util::Lcg::new(9);
+        let n = 4096;
+        let x: Vec<f32> = (0..n)
+            .map(|i| (0.7 * (0.3 * i as f64).sin() + 0.2 + rng.normal()) as f32)
+            .collect();
+        let mut fft = FftEngine::default();
+        let direct = crate::dsp::spectrum::amplitude_spectrum(&mut fft, &x);
+        let w = whiten(&mut fft, 1000.0, &x).unwrap();
+        let from_white = w.hann_amplitude();
+        assert_eq!(direct.len(), from_white.len());
+        let peak = direct.iter().cloned().fold(0.0, f32::max);
+        for (k, (a, b)) in direct
+            .iter()
+            .zip(&from_white)
+            .enumerate()
+            .take(direct.len() - 2)
+        {
+            assert!((a - b).abs() <= 1e-4 * peak, "bin {k}: {a} vs {b}");
+        }
+    }
 
     #[test]
     fn ses_of_an_impulse_train_shows_the_repetition_frequency() {

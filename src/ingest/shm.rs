@@ -156,6 +156,10 @@ pub struct PublisherOptions {
     /// Largest frame (all channels, in samples) preallocated; larger frames still go
     /// (the segment grows).
     pub max_frame_len: usize,
+    /// True: iceoryx2 catches SIGINT/SIGTERM and [`FramePublisher::termination_requested`]
+    /// reports them (a command-line publisher); false: the process handles its signals
+    /// itself (a publisher inside the daemon).
+    pub own_signals: bool,
 }
 
 impl Default for PublisherOptions {
@@ -163,6 +167,7 @@ impl Default for PublisherOptions {
         PublisherOptions {
             max_block: Duration::from_millis(100),
             max_frame_len: 8 * 1024,
+            own_signals: true,
         }
     }
 }
@@ -193,11 +198,7 @@ impl FramePublisher {
     /// [`ShmError`] when the name is invalid, or iceoryx2 refuses the node, a service (for
     /// instance one created with other settings) or a port.
     pub fn new(stream: &str, opts: PublisherOptions) -> Result<FramePublisher, ShmError> {
-        let ep = Endpoint::open(
-            stream,
-            "publisher",
-            SignalHandlingMode::HandleTerminationRequests,
-        )?;
+        let ep = Endpoint::open(stream, "publisher", signal_mode(opts.own_signals))?;
         let dropped = Arc::new(AtomicU64::new(0));
         let counter = Arc::clone(&dropped);
         let max_block = opts.max_block;

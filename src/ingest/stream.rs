@@ -56,7 +56,7 @@ pub struct IngestStats {
     pub recoveries: AtomicU64,
     /// `seq` of the last good frame (`u64::MAX` before the first).
     pub last_seq: AtomicU64,
-    /// Sample rate of the stream, f64 bits (0 before the first frame).
+    /// Sample rate of the stream, f64 bits: the configured one, else the first good frame's (0 before).
     pub sample_rate_bits: AtomicU64,
     /// Tachometer speed of the last frame that carried one, f64 bits (0: none).
     pub shaft_speed_bits: AtomicU64,
@@ -222,6 +222,9 @@ impl Ingest {
             return Err(bad(format!("sample rate {r} Hz")));
         }
         let stats = Arc::new(IngestStats::new());
+        if let Some(r) = cfg.spec.sample_rate_hz {
+            stats.sample_rate_bits.store(r.to_bits(), Ordering::Relaxed);
+        }
         let rings = Arc::new(Mutex::new(
             (0..cfg.spec.channel_count)
                 .map(|_| ChannelRing::new(cfg.ring_capacity))
@@ -267,6 +270,11 @@ impl Ingest {
     /// The live counters.
     pub fn stats(&self) -> &IngestStats {
         &self.stats
+    }
+
+    /// The live counters, shared.
+    pub fn stats_arc(&self) -> Arc<IngestStats> {
+        self.stats.clone()
     }
 
     /// A copy of the counters.

@@ -1,0 +1,420 @@
+//! The daemon's Prometheus metrics: one registry, names `rotorwatch_<name>_<base unit>`
+//! (`_total` for counters), SI base units, and bounded labels only — channel, machine,
+//! bearing, stream, defect, class, reason. Spectra are never labels; the API serves them.
+//!
+//! Window indicators are set by the analysis threads through [`Metrics`] as a
+//! [`ReportSink`]; transport counters live in the ingest threads' atomics and are copied
+//! into the registry when it is scraped ([`Metrics::refresh`]).
+
+use crate::bearing::Family;
+use crate::diagnosis::FaultClass;
+use crate::ingest::frame::Reject;
+use crate::monitor::report::family_id;
+use crate::monitor::{Channel, Latest, Monitor, ReportSink, Skip};
+use prometheus::{
+    Encoder, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGaugeVec, Opts,
+    Registry, TextEncoder,
+};
+use std::sync::atomic::Ordering;
+
+/// Classes exported by `rotorwatch_verdict_class`.
+pub const CLASSES: [FaultClass; 7] = [
+    FaultClass::Normal,
+    FaultClass::OuterRace,
+    FaultClass::InnerRace,
+    FaultClass::Ball,
+    FaultClass::Cage,
+    FaultClass::Unclassified,
+    FaultClass::NoSignal,
+];
+
+const CH: [&str; 3] = ["channel", "machine", "bearing"];
+
+/// Every metric of the daemon.
+#[derive(Debug, Clone)]
+pub struct Metrics {
+    /// The registry `/metrics` encodes.
+    pub registry: Registry,
+    line_snr: GaugeVec,
+    line_evidence: GaugeVec,
+    accel_rms: GaugeVec,
+    accel_peak: GaugeVec,
+    crest: GaugeVec,
+    kurtosis: GaugeVec,
+    velocity_rms: GaugeVec,
+    shaft_speed: GaugeVec,
+    verdict: IntGaugeVec,
+    verdict_score: GaugeVec,
+    last_report: GaugeVec,
+    windows: IntCounterVec,
+    skipped: IntCounterVec,
+    processing: Histogram,
+    latency: Histogram,
+    frames: IntCounterVec,
+    samples: IntCounterVec,
+    gaps: IntCounterVec,
+    missed: IntCounterVec,
+    rejected: IntCounterVec,
+    restarts: IntCounterVec,
+    stale: IntGaugeVec,
+    stale_events: IntCounterVec,
+    receive_errors: IntCounterVec,
+    queued: prometheus::IntGauge,
+}
+
+fn gauge(r: &Registry, name: &str, help: &str, labels: &[&str]) -> GaugeVec {
+    let g = GaugeVec::new(Opts::new(name, help), labels).expect("a valid metric definition");
+    r.register(Box::new(g.clone()))
+        .expect("a unique metric name");
+    g
+}
+
+fn int_gauge(r: &Registry, name: &str, help: &str, labels: &[&str]) -> IntGaugeVec {
+    let g = IntGaugeVec::new(Opts::new(name, help), labels).expect("a valid metric definition");
+    r.register(Box::new(g.clone()))
+        .expect("a unique metric name");
+    g
+}
+
+fn counter(r: &Registry, name: &str, help: &str, labels: &[&str]) -> IntCounterVec {
+    let c = IntCounterVec::new(Opts::new(name, help), labels).expect("a valid metric definition");
+    r.register(Box::new(c.clone()))
+        .expect("a unique metric name");
+    c
+}
+
+fn histogram(r: &Registry, name: &str, help: &str, buckets: Vec<f64>) -> Histogram {
+    let h = Histogram::with_opts(HistogramOpts::new(name, help).buckets(buckets))
+        .expect("a valid metric definition");
+    r.register(Box::new(h.clone()))
+        .expect("a unique metric name");
+    h
+}
+
+/// Brings a counter up to `value` (the atomics only grow).
+fn sync(c: &IntCounter, value: u64) {
+    let now = c.get();
+    if value > now {
+        c.inc_by(value - now);
+    }
+}
+
+impl Metrics {
+    /// Registers every metric in a new registry.
+    pub fn new() -> Metrics {
+        let r = Registry::new();
+        let defect = ["channel", "machine", "bearing", "defect"];
+        let m = Metrics {
+            line_snr: gauge(
+                &r,
+                "rotorwatch_defect_line_snr_decibels",
+                "SNR of the defect family's fundamental in the squared envelope spectrum over its local floor, dB.",
+                &defect,
+            ),
+            line_evidence: gauge(
+                &r,
+                "rotorwatch_defect_line_evidence",
+                "Evidence of the defect family's fundamental against noise: -log10 of the probability that the floor alone makes such a peak.",
+                &defect,
+            ),
+            accel_rms: gauge(
+                &r,
+                "rotorwatch_acceleration_rms_meters_per_second_squared",
+                "RMS acceleration of the latest window.",
+                &CH,
+            ),
+            accel_peak: gauge(
+                &r,
+                "rotorwatch_acceleration_peak_meters_per_second_squared",
+                "Peak acceleration (from the mean) of the latest window.",
+                &CH,
+            ),
+            crest: gauge(
+                &r,
+                "rotorwatch_crest_factor_ratio",
+                "Crest factor (peak / RMS) of the latest window.",
+                &CH,
+            ),
+            kurtosis: gauge(
+                &r,
+                "rotorwatch_kurtosis_ratio",
+                "Kurtosis of the latest window (3 for Gaussian noise).",
+                &CH,
+            ),
+            velocity_rms: gauge(
+                &r,
+                "rotorwatch_velocity_rms_meters_per_second",
+                "Velocity RMS over 10-1000 Hz (ISO 20816 band) of the latest window.",
+                &CH,
+            ),
+            shaft_speed: gauge(
+                &r,
+                "rotorwatch_shaft_speed_hertz",
+                "Shaft speed used for the latest window.",
+                &CH,
+            ),
+            verdict: int_gauge(
+                &r,
+                "rotorwatch_verdict_class",
+                "1 for the class of the latest verdict, 0 for the others.",
+                &["channel", "machine", "bearing", "class"],
+            ),
+            verdict_score: gauge(
+                &r,
+                "rotorwatch_verdict_score",
+                "Evidence score of the latest verdict (0 for normal).",
+                &CH,
+            ),
+            last_report: gauge(
+                &r,
+                "rotorwatch_last_report_timestamp_seconds",
+                "Unix time of the latest report.",
+                &CH,
+            ),
+            windows: counter(
+                &r,
+                "rotorwatch_windows_analyzed_total",
+                "Windows analysed.",
+                &CH,
+            ),
+            skipped: counter(
+                &r,
+                "rotorwatch_windows_skipped_total",
+                "Windows due but not analysed, by reason (busy: the pool was behind).",
+                &["channel", "machine", "bearing", "reason"],
+            ),
+            processing: histogram(
+                &r,
+                "rotorwatch_window_processing_seconds",
+                "Time to analyse one window.",
+                vec![
+                    0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 1.0,
+                ],
+            ),
+            latency: histogram(
+                &r,
+                "rotorwatch_ingest_to_report_latency_seconds",
+                "From the arrival of the frame that completed a window to its report.",
+                vec![
+                    0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0,
+                ],
+            ),
+            frames: counter(
+                &r,
+                "rotorwatch_frames_received_total",
+                "Good frames received.",
+                &["stream"],
+            ),
+            samples: counter(
+                &r,
+                "rotorwatch_samples_received_total",
+                "Samples per channel received in good frames.",
+                &["stream"],
+            ),
+            gaps: counter(
+                &r,
+                "rotorwatch_sequence_gaps_total",
+                "Gaps in the frame sequence numbers.",
+                &["stream"],
+            ),
+            missed: counter(
+                &r,
+                "rotorwatch_frames_missed_total",
+                "Frames lost in transport, from the sequence gaps.",
+                &["stream"],
+            ),
+            rejected: counter(
+                &r,
+                "rotorwatch_frames_rejected_total",
+                "Malformed frames rejected, by reason.",
+                &["stream", "reason"],
+            ),
+            restarts: counter(
+                &r,
+                "rotorwatch_publisher_restarts_total",
+                "Publisher restarts seen.",
+                &["stream"],
+            ),
+            stale: int_gauge(
+                &r,
+                "rotorwatch_stream_stale",
+                "1 while the stream has sent no good frame for its stale time.",
+                &["stream"],
+            ),
+            stale_events: counter(
+                &r,
+                "rotorwatch_stream_stale_events_total",
+                "Times the stream went stale.",
+                &["stream"],
+            ),
+            receive_errors: counter(
+                &r,
+                "rotorwatch_receive_errors_total",
+                "Transport errors while receiving.",
+                &["stream"],
+            ),
+            queued: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_windows_queued",
+                    "Windows waiting for an analysis thread.",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            registry: r,
+        };
+        let info = IntGaugeVec::new(
+            Opts::new("rotorwatch_build_info", "Version of the running daemon."),
+            &["version"],
+        )
+        .expect("a valid metric definition");
+        m.registry
+            .register(Box::new(info.clone()))
+            .expect("a unique metric name");
+        info.with_label_values(&[env!("CARGO_PKG_VERSION")]).set(1);
+        m
+    }
+
+    /// Creates every series of the configured channels and streams at zero, so that
+    /// dashboards and rate() see them from the first scrape.
+    pub fn register_monitor(&self, mon: &Monitor) {
+        for c in mon.channels.iter() {
+            let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
+            self.windows.with_label_values(&l);
+            for s in Skip::ALL {
+                self.skipped
+                    .with_label_values(&[l[0], l[1], l[2], s.name()]);
+            }
+        }
+        for s in mon.streams.iter() {
+            let n = [s.name.as_str()];
+            self.frames.with_label_values(&n);
+            self.samples.with_label_values(&n);
+            self.gaps.with_label_values(&n);
+            self.missed.with_label_values(&n);
+            self.restarts.with_label_values(&n);
+            self.stale.with_label_values(&n);
+            self.stale_events.with_label_values(&n);
+            self.receive_errors.with_label_values(&n);
+            for r in Reject::ALL {
+                self.rejected.with_label_values(&[n[0], r.name()]);
+            }
+        }
+    }
+
+    /// Copies the transport counters of every stream into the registry.
+    pub fn refresh(&self, mon: &Monitor) {
+        for s in mon.streams.iter() {
+            let st = &s.stats;
+            let n = [s.name.as_str()];
+            let get = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+            sync(&self.frames.with_label_values(&n), get(&st.frames));
+            sync(
+                &self.samples.with_label_values(&n),
+                get(&st.samples_per_channel),
+            );
+            sync(&self.gaps.with_label_values(&n), get(&st.gaps));
+            sync(&self.missed.with_label_values(&n), get(&st.missed_frames));
+            sync(&self.restarts.with_label_values(&n), get(&st.restarts));
+            sync(
+                &self.stale_events.with_label_values(&n),
+                get(&st.stale_events),
+            );
+            sync(
+                &self.receive_errors.with_label_values(&n),
+                get(&st.receive_errors),
+            );
+            self.stale
+                .with_label_values(&n)
+                .set(i64::from(st.stale.load(Ordering::Relaxed)));
+            for r in Reject::ALL {
+                sync(
+                    &self.rejected.with_label_values(&[n[0], r.name()]),
+                    st.rejected(r),
+                );
+            }
+        }
+        for c in mon.channels.iter() {
+            for s in Skip::ALL {
+                sync(
+                    &self.skipped.with_label_values(&[
+                        c.id.as_str(),
+                        c.machine.as_str(),
+                        c.bearing_name.as_str(),
+                        s.name(),
+                    ]),
+                    c.skipped(s),
+                );
+            }
+        }
+        self.queued.set(mon.queued() as i64);
+    }
+
+    /// The registry in the Prometheus text format.
+    pub fn encode(&self) -> String {
+        let mut buf = Vec::new();
+        // Encoding metrics we built ourselves cannot produce invalid text.
+        let _ = TextEncoder::new().encode(&self.registry.gather(), &mut buf);
+        String::from_utf8(buf).unwrap_or_default()
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics::new()
+    }
+}
+
+impl ReportSink for Metrics {
+    fn report(&self, c: &Channel, latest: &Latest) {
+        let r = &latest.report;
+        let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
+        self.accel_rms.with_label_values(&l).set(r.stats.rms_mps2);
+        self.accel_peak.with_label_values(&l).set(r.stats.peak_mps2);
+        self.crest.with_label_values(&l).set(r.stats.crest_factor);
+        self.kurtosis.with_label_values(&l).set(r.stats.kurtosis);
+        self.velocity_rms
+            .with_label_values(&l)
+            .set(r.stats.velocity_rms_mps);
+        self.shaft_speed.with_label_values(&l).set(r.shaft_hz);
+        self.verdict_score
+            .with_label_values(&l)
+            .set(r.verdict.score);
+        self.last_report
+            .with_label_values(&l)
+            .set(r.time_unix_ms as f64 / 1e3);
+        for class in CLASSES {
+            self.verdict
+                .with_label_values(&[l[0], l[1], l[2], class.id()])
+                .set(i64::from(class == r.verdict.class));
+        }
+        for f in Family::ALL {
+            let d = [l[0], l[1], l[2], family_id(f)];
+            let (snr, ev) = fundamental_line(latest, f);
+            self.line_snr.with_label_values(&d).set(snr);
+            self.line_evidence.with_label_values(&d).set(ev);
+        }
+        self.windows.with_label_values(&l).inc();
+        self.processing.observe(r.processing_ms / 1e3);
+        self.latency.observe(r.latency_ms / 1e3);
+    }
+}
+
+/// SNR and evidence of a family's fundamental in the latest report (0 when it was not
+/// testable or the window had no signal).
+fn fundamental_line(latest: &Latest, f: Family) -> (f64, f64) {
+    latest
+        .report
+        .lines
+        .iter()
+        .find(|l| {
+            l.kind == "harmonic" && l.family == Some(family_id(f)) && is_fundamental(&l.label, f)
+        })
+        .map_or((0.0, 0.0), |l| (l.snr_db, l.evidence))
+}
+
+fn is_fundamental(label: &str, f: Family) -> bool {
+    label == f.label()
+}

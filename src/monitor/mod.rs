@@ -1,0 +1,641 @@
+//! The live analysis of every channel: one ingest thread per stream fills per-channel
+//! rings; a scheduler thread notices when a channel has gathered a hop of new samples and
+//! queues a window; a pool of analysis threads (plain OS threads, never the async runtime)
+//! cuts the newest window from the ring, analyses it and publishes the report.
+//!
+//! A channel has at most one window queued or in work. When the pool falls behind, the
+//! windows it cannot take are skipped and counted; the hot path never blocks on anybody.
+//! Reports go to the latest-state store that the HTTP side reads (an `Arc` swapped under a
+//! short lock) and to the [`ReportSink`]s (metrics, alarms).
+
+pub mod report;
+
+use crate::bearing::{BearingGeometry, Catalogue};
+use crate::config::{ServeConfig, SpeedSource};
+use crate::diagnosis::{Analyzer, Settings, Speed};
+use crate::dsp::Kurtogram;
+use crate::ingest::frame::StreamSpec;
+use crate::ingest::stream::{Ingest, IngestConfig, IngestError, IngestStats, monotonic_ns};
+use report::{BandView, ChannelReport, SpectrumView, StatsView, VerdictView};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// How often the scheduler looks at the rings.
+pub const SCHEDULER_TICK: Duration = Duration::from_millis(2);
+
+/// The report and spectra of a channel's latest window.
+#[derive(Debug)]
+pub struct Latest {
+    /// The report.
+    pub report: ChannelReport,
+    /// Spectrum of the window (Hann, amplitude).
+    pub raw: SpectrumView,
+    /// Squared envelope spectrum of the verdict's band (absent without signal).
+    pub envelope: Option<SpectrumView>,
+}
+
+/// Why a due window was not analysed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Skip {
+    /// The channel's previous window was still queued or in work.
+    Busy,
+    /// No shaft speed: a tachometer channel without fallback whose frames carry none.
+    NoSpeed,
+    /// No sample rate known yet.
+    NoRate,
+}
+
+impl Skip {
+    /// Every reason, in metric-label order.
+    pub const ALL: [Skip; 3] = [Skip::Busy, Skip::NoSpeed, Skip::NoRate];
+
+    /// The metric label.
+    pub fn name(self) -> &'static str {
+        match self {
+            Skip::Busy => "busy",
+            Skip::NoSpeed => "no_speed",
+            Skip::NoRate => "no_rate",
+        }
+    }
+}
+
+/// One channel: its configuration, its latest report and its counters.
+#[derive(Debug)]
+pub struct Channel {
+    /// Channel id.
+    pub id: String,
+    /// Machine.
+    pub machine: String,
+    /// Bearing name.
+    pub bearing_name: String,
+    /// Stream name.
+    pub stream: String,
+    /// Index of the stream in [`Monitor::streams`].
+    pub stream_index: usize,
+    /// Index of the channel in its stream's frames.
+    pub index: usize,
+    /// The bearing.
+    pub bearing: BearingGeometry,
+    /// Speed source.
+    pub speed: SpeedSource,
+    /// Fixed band, if any.
+    pub band_hz: Option<[f64; 2]>,
+    /// The latest window's results.
+    latest: Mutex<Option<Arc<Latest>>>,
+    /// Windows analysed.
+    pub windows: AtomicU64,
+    /// Windows skipped, by [`Skip::ALL`] position.
+    pub skipped: [AtomicU64; Skip::ALL.len()],
+    /// Stream sample count at which the next window is due.
+    next_due: AtomicU64,
+    /// A window is queued or in work.
+    pending: AtomicBool,
+    /// The kurtogram kept between windows, and windows since it was computed.
+    work: Mutex<(Option<Kurtogram>, u32)>,
+}
+
+impl Channel {
+    /// The latest window's results.
+    pub fn latest(&self) -> Option<Arc<Latest>> {
+        self.latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    fn skip(&self, why: Skip) {
+        let i = Skip::ALL.iter().position(|s| *s == why).unwrap_or(0);
+        self.skipped[i].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Windows skipped for `why`.
+    pub fn skipped(&self, why: Skip) -> u64 {
+        let i = Skip::ALL.iter().position(|s| *s == why).unwrap_or(0);
+        self.skipped[i].load(Ordering::Relaxed)
+    }
+}
+
+/// A stream with its ingest.
+#[derive(Debug)]
+pub struct StreamHandle {
+    /// Name.
+    pub name: String,
+    /// Channels in its frames.
+    pub channel_count: u32,
+    /// Its counters.
+    pub stats: Arc<IngestStats>,
+    ingest: Arc<Ingest>,
+}
+
+/// Where reports go besides the latest-state store.
+pub trait ReportSink: Send + Sync {
+    /// Called on an analysis thread after each window; must not block.
+    fn report(&self, channel: &Channel, latest: &Latest);
+}
+
+/// No sink.
+#[derive(Debug)]
+pub struct NoSink;
+
+impl ReportSink for NoSink {
+    fn report(&self, _: &Channel, _: &Latest) {}
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Job {
+    channel: usize,
+    /// When the frame that made the window due arrived ([`monotonic_ns`]).
+    arrived_ns: u64,
+}
+
+#[derive(Debug, Default)]
+struct Queue {
+    jobs: Mutex<VecDeque<Job>>,
+    ready: Condvar,
+}
+
+/// The running monitor.
+pub struct Monitor {
+    /// Channels, in config order.
+    pub channels: Arc<Vec<Arc<Channel>>>,
+    /// Streams, in config order.
+    pub streams: Arc<Vec<StreamHandle>>,
+    /// Window length, samples.
+    pub window: usize,
+    /// Hop, samples.
+    pub hop: usize,
+    stop_scheduler: Arc<AtomicBool>,
+    stop_workers: Arc<AtomicBool>,
+    queue: Arc<Queue>,
+    scheduler: Option<JoinHandle<()>>,
+    workers: Vec<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Monitor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Monitor")
+            .field("channels", &self.channels.len())
+            .field("streams", &self.streams.len())
+            .field("workers", &self.workers.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Why the monitor could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum MonitorError {
+    /// A stream's ingest could not start.
+    #[error(transparent)]
+    Ingest(#[from] IngestError),
+    /// A thread could not be spawned.
+    #[error("cannot spawn the {0} thread: {1}")]
+    Spawn(String, std::io::Error),
+    /// The configuration names something that does not exist (validation catches this).
+    #[error("{0}")]
+    Config(String),
+}
+
+/// What [`Monitor::shutdown`] did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ShutdownSummary {
+    /// Windows analysed over the run.
+    pub windows: u64,
+    /// Windows still queued when the deadline passed (not analysed).
+    pub abandoned: usize,
+    /// Threads that did not end by the deadline.
+    pub threads_left: usize,
+    /// Errors of ingest threads.
+    pub ingest_errors: Vec<String>,
+}
+
+impl Monitor {
+    /// Starts one ingest thread per stream, the scheduler and the analysis pool.
+    ///
+    /// # Errors
+    /// [`MonitorError`] when a subscriber or a thread cannot be created.
+    pub fn start(
+        cfg: &ServeConfig,
+        catalogue: &Catalogue,
+        sink: Arc<dyn ReportSink>,
+    ) -> Result<Monitor, MonitorError> {
+        let window = cfg.analysis.window;
+        let hop = cfg.analysis.hop();
+        let mut streams = Vec::with_capacity(cfg.streams.len());
+        for s in &cfg.streams {
+            let mut scale = vec![1.0f32; s.channels as usize];
+            for c in cfg.channels.iter().filter(|c| c.stream == s.name) {
+                if let Some(v) = scale.get_mut(c.index as usize) {
+                    *v = c.scale_to_mps2() as f32;
+                }
+            }
+            let ingest = Ingest::start(IngestConfig {
+                stream: s.name.clone(),
+                spec: StreamSpec {
+                    channel_count: s.channels,
+                    sample_rate_hz: s.sample_rate_hz,
+                    max_samples_per_channel: s.max_frame_samples,
+                },
+                scale_to_mps2: scale,
+                ring_capacity: window + s.max_frame_samples as usize,
+                stale_after: Duration::from_millis(s.stale_after_ms),
+                own_signals: false,
+            })?;
+            streams.push(StreamHandle {
+                name: s.name.clone(),
+                channel_count: s.channels,
+                stats: ingest.stats_arc(),
+                ingest: Arc::new(ingest),
+            });
+        }
+        let mut channels = Vec::with_capacity(cfg.channels.len());
+        for c in &cfg.channels {
+            let stream_index = streams
+                .iter()
+                .position(|s| s.name == c.stream)
+                .ok_or_else(|| MonitorError::Config(format!("no stream {:?}", c.stream)))?;
+            let bearing = catalogue
+                .get(&c.bearing)
+                .ok_or_else(|| MonitorError::Config(format!("no bearing {:?}", c.bearing)))?
+                .clone();
+            channels.push(Arc::new(Channel {
+                id: c.id.clone(),
+                machine: c.machine.clone(),
+                bearing_name: c.bearing.clone(),
+                stream: c.stream.clone(),
+                stream_index,
+                index: c.index as usize,
+                bearing,
+                speed: c.speed,
+                band_hz: c.band_hz.or(cfg.analysis.band_hz),
+                latest: Mutex::new(None),
+                windows: AtomicU64::new(0),
+                skipped: Default::default(),
+                next_due: AtomicU64::new(window as u64),
+                pending: AtomicBool::new(false),
+                work: Mutex::new((None, 0)),
+            }));
+        }
+        let channels = Arc::new(channels);
+        let streams = Arc::new(streams);
+        let queue = Arc::new(Queue::default());
+        let stop_scheduler = Arc::new(AtomicBool::new(false));
+        let stop_workers = Arc::new(AtomicBool::new(false));
+        let threads = if cfg.analysis.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            cfg.analysis.threads
+        };
+        let settings = Settings {
+            slip: cfg.analysis.slip,
+            harmonics: cfg.analysis.harmonics,
+            false_alarm: cfg.analysis.false_alarm,
+            ..Settings::default()
+        };
+        let mut workers = Vec::with_capacity(threads);
+        for i in 0..threads {
+            let w = Worker {
+                channels: channels.clone(),
+                streams: streams.clone(),
+                queue: queue.clone(),
+                stop: stop_workers.clone(),
+                sink: sink.clone(),
+                analyzer: Analyzer::new(settings.clone()),
+                buf: vec![0.0; window],
+                kurtogram_every: cfg.analysis.kurtogram_every.max(1),
+            };
+            workers.push(
+                std::thread::Builder::new()
+                    .name(format!("analysis-{i}"))
+                    .spawn(move || w.run())
+                    .map_err(|e| MonitorError::Spawn("analysis".into(), e))?,
+            );
+        }
+        let scheduler = {
+            let (channels, streams, queue, stop) = (
+                channels.clone(),
+                streams.clone(),
+                queue.clone(),
+                stop_scheduler.clone(),
+            );
+            std::thread::Builder::new()
+                .name("scheduler".into())
+                .spawn(move || schedule(&channels, &streams, &queue, &stop, hop as u64))
+                .map_err(|e| MonitorError::Spawn("scheduler".into(), e))?
+        };
+        Ok(Monitor {
+            channels,
+            streams,
+            window,
+            hop,
+            stop_scheduler,
+            stop_workers,
+            queue,
+            scheduler: Some(scheduler),
+            workers,
+        })
+    }
+
+    /// The channel with id `id`.
+    pub fn channel(&self, id: &str) -> Option<&Arc<Channel>> {
+        self.channels.iter().find(|c| c.id == id)
+    }
+
+    /// True once every stream has delivered a good frame.
+    pub fn ready(&self) -> bool {
+        self.streams
+            .iter()
+            .all(|s| s.stats.frames.load(Ordering::Relaxed) > 0)
+    }
+
+    /// Windows waiting for an analysis thread.
+    pub fn queued(&self) -> usize {
+        self.queue.jobs.lock().map_or(0, |q| q.len())
+    }
+
+    /// Stops in order: no new windows, the ingest threads, then the analysis threads once
+    /// they have finished the windows already cut or queued; gives up on what is left
+    /// at `deadline`.
+    pub fn shutdown(mut self, deadline: Duration) -> ShutdownSummary {
+        let until = Instant::now() + deadline;
+        self.stop_scheduler.store(true, Ordering::Relaxed);
+        if let Some(t) = self.scheduler.take() {
+            let _ = t.join();
+        }
+        // Let the pool drain the queue, then stop it.
+        while self.queued() > 0 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.stop_workers.store(true, Ordering::Relaxed);
+        self.queue.ready.notify_all();
+        let abandoned = self.queued();
+        let mut threads_left = 0;
+        for t in self.workers.drain(..) {
+            while !t.is_finished() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            if t.is_finished() {
+                let _ = t.join();
+            } else {
+                threads_left += 1;
+            }
+        }
+        let mut ingest_errors = Vec::new();
+        if let Some(streams) =
+            Arc::into_inner(std::mem::replace(&mut self.streams, Arc::new(Vec::new())))
+        {
+            for s in streams {
+                match Arc::into_inner(s.ingest) {
+                    Some(ingest) => {
+                        if let Err(e) = ingest.stop() {
+                            ingest_errors.push(e.to_string());
+                        }
+                    }
+                    None => threads_left += 1,
+                }
+            }
+        } else {
+            threads_left += 1;
+        }
+        ShutdownSummary {
+            windows: self
+                .channels
+                .iter()
+                .map(|c| c.windows.load(Ordering::Relaxed))
+                .sum(),
+            abandoned,
+            threads_left,
+            ingest_errors,
+        }
+    }
+}
+
+impl Drop for Monitor {
+    fn drop(&mut self) {
+        self.stop_scheduler.store(true, Ordering::Relaxed);
+        self.stop_workers.store(true, Ordering::Relaxed);
+        self.queue.ready.notify_all();
+    }
+}
+
+fn schedule(
+    channels: &[Arc<Channel>],
+    streams: &[StreamHandle],
+    queue: &Queue,
+    stop: &AtomicBool,
+    hop: u64,
+) {
+    let mut by_stream: Vec<Vec<usize>> = vec![Vec::new(); streams.len()];
+    for (i, c) in channels.iter().enumerate() {
+        by_stream[c.stream_index].push(i);
+    }
+    let mut seen = vec![0u64; streams.len()];
+    while !stop.load(Ordering::Relaxed) {
+        let mut new_jobs = Vec::new();
+        for (si, s) in streams.iter().enumerate() {
+            // Arrival first: the samples it covers were counted before it was stored.
+            let arrived_ns = s.stats.last_frame_at_ns.load(Ordering::Acquire);
+            let written = s.stats.samples_per_channel.load(Ordering::Relaxed);
+            if written == seen[si] {
+                continue;
+            }
+            seen[si] = written;
+            for &ci in &by_stream[si] {
+                let c = &channels[ci];
+                let due = c.next_due.load(Ordering::Relaxed);
+                if written < due {
+                    continue;
+                }
+                // Every hop that passed is one window; all but the newest are skipped.
+                let hops = (written - due) / hop + 1;
+                c.next_due.store(due + hops * hop, Ordering::Relaxed);
+                for _ in 1..hops {
+                    c.skip(Skip::Busy);
+                }
+                if c.pending.swap(true, Ordering::AcqRel) {
+                    c.skip(Skip::Busy);
+                } else {
+                    new_jobs.push(Job {
+                        channel: ci,
+                        arrived_ns,
+                    });
+                }
+            }
+        }
+        if !new_jobs.is_empty() {
+            let mut q = queue.jobs.lock().unwrap_or_else(|p| p.into_inner());
+            q.extend(new_jobs);
+            drop(q);
+            queue.ready.notify_all();
+        }
+        std::thread::sleep(SCHEDULER_TICK);
+    }
+}
+
+struct Worker {
+    channels: Arc<Vec<Arc<Channel>>>,
+    streams: Arc<Vec<StreamHandle>>,
+    queue: Arc<Queue>,
+    stop: Arc<AtomicBool>,
+    sink: Arc<dyn ReportSink>,
+    analyzer: Analyzer,
+    buf: Vec<f32>,
+    kurtogram_every: u32,
+}
+
+impl Worker {
+    fn run(mut self) {
+        loop {
+            let job = {
+                let mut q = self.queue.jobs.lock().unwrap_or_else(|p| p.into_inner());
+                loop {
+                    if let Some(j) = q.pop_front() {
+                        break Some(j);
+                    }
+                    if self.stop.load(Ordering::Relaxed) {
+                        break None;
+                    }
+                    q = self
+                        .queue
+                        .ready
+                        .wait_timeout(q, Duration::from_millis(50))
+                        .unwrap_or_else(|p| p.into_inner())
+                        .0;
+                }
+            };
+            let Some(job) = job else { return };
+            let c = self.channels[job.channel].clone();
+            self.window(&c, job);
+            c.pending.store(false, Ordering::Release);
+        }
+    }
+
+    fn window(&mut self, c: &Channel, job: Job) {
+        let s = &self.streams[c.stream_index];
+        let t0 = Instant::now();
+        let Some(first) = s.ingest.copy_latest(c.index, &mut self.buf) else {
+            return;
+        };
+        let Some(fs) = s.stats.snapshot_rate() else {
+            return c.skip(Skip::NoRate);
+        };
+        let (speed, source) = match c.speed {
+            SpeedSource::Fixed { rpm } => (Speed::Known(rpm / 60.0), "fixed"),
+            SpeedSource::Tachometer { fallback_rpm } => match s.stats.shaft_speed() {
+                Some(hz) => (Speed::Known(hz), "tachometer"),
+                None => match fallback_rpm {
+                    Some(rpm) => (Speed::Known(rpm / 60.0), "tachometer_fallback"),
+                    None => return c.skip(Skip::NoSpeed),
+                },
+            },
+            SpeedSource::Estimate {
+                nominal_rpm,
+                tolerance,
+            } => (
+                Speed::Estimate {
+                    nominal_hz: nominal_rpm / 60.0,
+                    tolerance,
+                },
+                "estimated",
+            ),
+        };
+        self.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
+        let mut work = c.work.lock().unwrap_or_else(|p| p.into_inner());
+        let reuse = work.0.as_ref().filter(|_| work.1 < self.kurtogram_every);
+        let reused = reuse.is_some();
+        let r = self
+            .analyzer
+            .analyze_with(&self.buf, fs, speed, &c.bearing, reuse);
+        if reused {
+            work.1 += 1;
+        } else {
+            *work = (r.kurtogram.clone(), 1);
+        }
+        drop(work);
+        let source = if source == "estimated" && r.speed_note.contains("nominal used") {
+            "nominal"
+        } else {
+            source
+        };
+        let raw = match self.analyzer.last_whitened() {
+            Some(w) => report::raw_view(&w.hann_amplitude(), w.df_hz()),
+            None => report::raw_view(&[], fs / self.buf.len() as f64),
+        };
+        let envelope = r.chosen_band().map(|b| report::envelope_view(&b.ses));
+        let band = r.chosen_band().map(|b| BandView {
+            role: b.role,
+            lo_hz: b.ses.band.lo_hz,
+            hi_hz: b.ses.band.hi_hz,
+            level: b.ses.band.level,
+            spectral_kurtosis: b.ses.kurtosis,
+            kurtogram_reused: reused,
+        });
+        let window_number = c.windows.fetch_add(1, Ordering::Relaxed) + 1;
+        let processing = t0.elapsed();
+        let report = ChannelReport {
+            channel: c.id.clone(),
+            machine: c.machine.clone(),
+            bearing: c.bearing_name.clone(),
+            stream: c.stream.clone(),
+            window_number,
+            time_unix_ms: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as u64),
+            first_sample_index: first,
+            window_samples: self.buf.len(),
+            sample_rate_hz: fs,
+            shaft_hz: r.shaft_hz,
+            shaft_rpm: r.shaft_hz * 60.0,
+            speed_source: source,
+            speed_note: r.speed_note.clone(),
+            defect_frequencies_hz: r.frequencies,
+            stats: StatsView {
+                rms_mps2: r.stats.rms,
+                peak_mps2: r.stats.peak,
+                crest_factor: r.stats.crest,
+                kurtosis: r.stats.kurtosis,
+                velocity_rms_mps: r.velocity_rms,
+                velocity_rms_mm_s: r.velocity_rms * 1e3,
+                clipped_samples: r.stats.clipped,
+            },
+            band,
+            line_threshold: r.line_threshold,
+            lines: report::lines_view(&r),
+            verdict: VerdictView {
+                class: r.verdict.class,
+                strength: r.verdict.strength,
+                score: r.verdict.score,
+                summary: r.verdict.summary.clone(),
+                evidence: r.verdict.evidence.clone(),
+            },
+            processing_ms: processing.as_secs_f64() * 1e3,
+            latency_ms: monotonic_ns().saturating_sub(job.arrived_ns) as f64 / 1e6,
+        };
+        let latest = Arc::new(Latest {
+            report,
+            raw,
+            envelope,
+        });
+        *c.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(latest.clone());
+        self.sink.report(c, &latest);
+    }
+}
+
+trait StatsExt {
+    fn snapshot_rate(&self) -> Option<f64>;
+    fn shaft_speed(&self) -> Option<f64>;
+}
+
+impl StatsExt for IngestStats {
+    fn snapshot_rate(&self) -> Option<f64> {
+        let b = self.sample_rate_bits.load(Ordering::Relaxed);
+        (b != 0).then(|| f64::from_bits(b))
+    }
+
+    fn shaft_speed(&self) -> Option<f64> {
+        let b = self.shaft_speed_bits.load(Ordering::Relaxed);
+        (b != 0).then(|| f64::from_bits(b)).filter(|v| *v > 0.0)
+    }
+}

@@ -1,0 +1,229 @@
+//! Wiring of the daemon: logs, the monitor (ingest, scheduler, analysis pool), metrics, the
+//! HTTP server on a small tokio runtime, the demo publisher, signals and an orderly
+//! shutdown.
+//!
+//! Shutdown on SIGINT or SIGTERM: the HTTP server stops accepting and finishes the
+//! requests in flight; the demo publisher stops; the scheduler stops cutting windows; the
+//! analysis threads finish the windows already queued; the ingest threads stop; every
+//! thread is joined within the deadline, and the process exits 0.
+
+pub mod demo;
+
+use crate::bearing::Catalogue;
+use crate::config::ServeConfig;
+use crate::http::{AppState, router};
+use crate::ingest::stream::IngestStats;
+use crate::metrics::Metrics;
+use crate::monitor::{Channel, Latest, Monitor, ReportSink};
+use anyhow::{Context, Result};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use tracing::{info, warn};
+
+/// How the daemon logs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Human,
+    /// One JSON object per line.
+    Json,
+}
+
+/// Sets up tracing once: `RUST_LOG` filters (default `info`), on stderr.
+pub fn init_logging(format: LogFormat) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let b = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Human => b.try_init(),
+        LogFormat::Json => b.json().flatten_event(true).try_init(),
+    };
+}
+
+/// What `serve` runs.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// The configuration (validated).
+    pub config: ServeConfig,
+    /// Run the demo publisher too.
+    pub demo: Option<demo::DemoOptions>,
+    /// Longest wait for threads at shutdown.
+    pub shutdown_deadline: Duration,
+}
+
+/// Logs verdict changes.
+struct VerdictLog {
+    metrics: Arc<Metrics>,
+    last: Vec<std::sync::Mutex<Option<crate::diagnosis::FaultClass>>>,
+    index: std::collections::HashMap<String, usize>,
+}
+
+impl ReportSink for VerdictLog {
+    fn report(&self, c: &Channel, latest: &Latest) {
+        self.metrics.report(c, latest);
+        let Some(&i) = self.index.get(&c.id) else {
+            return;
+        };
+        let class = latest.report.verdict.class;
+        let mut last = self.last[i].lock().unwrap_or_else(|p| p.into_inner());
+        if *last != Some(class) {
+            info!(
+                channel = %c.id,
+                machine = %c.machine,
+                class = class.id(),
+                summary = %latest.report.verdict.summary,
+                "verdict"
+            );
+            *last = Some(class);
+        }
+    }
+}
+
+/// Watches the streams' counters and logs what changed: stale, recovered, gaps, rejects.
+fn watch_streams(mon: &Monitor, seen: &mut Vec<[u64; 5]>) {
+    if seen.len() != mon.streams.len() {
+        *seen = vec![[0; 5]; mon.streams.len()];
+    }
+    for (s, last) in mon.streams.iter().zip(seen.iter_mut()) {
+        let st: &IngestStats = &s.stats;
+        let now = [
+            st.stale_events.load(Ordering::Relaxed),
+            st.recoveries.load(Ordering::Relaxed),
+            st.gaps.load(Ordering::Relaxed),
+            st.rejected.iter().map(|a| a.load(Ordering::Relaxed)).sum(),
+            st.restarts.load(Ordering::Relaxed),
+        ];
+        if now[0] > last[0] {
+            warn!(stream = %s.name, "stream stale: no good frame within its stale time");
+        }
+        if now[1] > last[1] {
+            info!(stream = %s.name, "stream recovered");
+        }
+        if now[2] > last[2] {
+            warn!(stream = %s.name, gaps = now[2] - last[2], missed_total = st.missed_frames.load(Ordering::Relaxed), "sequence gaps");
+        }
+        if now[3] > last[3] {
+            let snap = st.snapshot(&s.name);
+            warn!(stream = %s.name, rejected = now[3] - last[3], by_reason = ?snap.rejected, "malformed frames rejected");
+        }
+        if now[4] > last[4] {
+            info!(stream = %s.name, "publisher restarted");
+        }
+        *last = now;
+    }
+}
+
+async fn shutdown_signal() -> &'static str {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = match signal(SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(e) => {
+            warn!("cannot listen for SIGTERM: {e}");
+            let _ = tokio::signal::ctrl_c().await;
+            return "SIGINT";
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => "SIGINT",
+        _ = term.recv() => "SIGTERM",
+    }
+}
+
+/// Runs the daemon until SIGINT or SIGTERM.
+///
+/// # Errors
+/// When a stream cannot be subscribed, the HTTP address cannot be bound, or the runtime
+/// cannot start — each with what to do about it.
+pub fn serve(opts: ServeOptions) -> Result<()> {
+    let cfg = &opts.config;
+    let catalogue = Catalogue::builtin();
+    let metrics = Arc::new(Metrics::new());
+    let sink = Arc::new(VerdictLog {
+        metrics: metrics.clone(),
+        last: cfg.channels.iter().map(|_| Default::default()).collect(),
+        index: cfg
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.id.clone(), i))
+            .collect(),
+    });
+    let monitor = Monitor::start(cfg, &catalogue, sink).context("starting the monitor")?;
+    metrics.register_monitor(&monitor);
+    info!(
+        streams = monitor.streams.len(),
+        channels = monitor.channels.len(),
+        window = monitor.window,
+        hop = monitor.hop,
+        "monitor started"
+    );
+    let demo = match &opts.demo {
+        Some(d) => Some(demo::start(d.clone()).context("starting the demo publisher")?),
+        None => None,
+    };
+    let monitor = Arc::new(monitor);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("http")
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let bind = cfg.http.bind.clone();
+    let state = Arc::new(AppState {
+        monitor: monitor.clone(),
+        metrics: metrics.clone(),
+    });
+    let served: Result<()> = rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&bind).await.with_context(|| {
+            format!("cannot listen on {bind}; is another daemon running? Choose another address with --bind or [http] bind")
+        })?;
+        info!(address = %bind, "HTTP listening");
+        let watcher = {
+            let monitor = monitor.clone();
+            tokio::spawn(async move {
+                let mut seen = Vec::new();
+                let mut tick = tokio::time::interval(Duration::from_millis(500));
+                loop {
+                    tick.tick().await;
+                    watch_streams(&monitor, &mut seen);
+                }
+            })
+        };
+        let app = router(state);
+        let result = axum::serve(listener, app)
+            .with_graceful_shutdown(async {
+                let which = shutdown_signal().await;
+                info!(signal = which, "shutting down");
+            })
+            .await
+            .context("serving HTTP");
+        watcher.abort();
+        result
+    });
+    // The runtime (and the router's state) goes first, then the publisher, then the pool.
+    rt.shutdown_timeout(Duration::from_secs(2));
+    if let Some(d) = demo {
+        d.stop();
+    }
+    let monitor = match Arc::into_inner(monitor) {
+        Some(m) => m,
+        None => {
+            warn!("the monitor is still shared at shutdown; exiting without joining its threads");
+            return served;
+        }
+    };
+    let summary = monitor.shutdown(opts.shutdown_deadline);
+    info!(
+        windows = summary.windows,
+        abandoned = summary.abandoned,
+        threads_left = summary.threads_left,
+        "stopped"
+    );
+    for e in &summary.ingest_errors {
+        warn!("ingest: {e}");
+    }
+    served
+}

@@ -431,21 +431,18 @@ fn schedule(
     for (i, c) in channels.iter().enumerate() {
         by_stream[c.stream_index].push(i);
     }
-    let mut seen = vec![0u64; streams.len()];
     while !stop.load(Ordering::Relaxed) {
         let mut new_jobs = Vec::new();
         for (si, s) in streams.iter().enumerate() {
             // Arrival first: the samples it covers were counted before it was stored.
             let arrived_ns = s.stats.last_frame_at_ns.load(Ordering::Acquire);
             let written = s.stats.samples_per_channel.load(Ordering::Relaxed);
-            if written == seen[si] {
-                continue;
-            }
-            seen[si] = written;
             for &ci in &by_stream[si] {
                 let c = &channels[ci];
                 let due = c.next_due.load(Ordering::Relaxed);
-                if written < due {
+                // A busy channel keeps its window due: the newest one is cut as soon as
+                // the previous is done, so the last samples of a stream are never left out.
+                if written < due || c.pending.load(Ordering::Acquire) {
                     continue;
                 }
                 // Every hop that passed is one window; all but the newest are skipped.
@@ -454,14 +451,11 @@ fn schedule(
                 for _ in 1..hops {
                     c.skip(Skip::Busy);
                 }
-                if c.pending.swap(true, Ordering::AcqRel) {
-                    c.skip(Skip::Busy);
-                } else {
-                    new_jobs.push(Job {
-                        channel: ci,
-                        arrived_ns,
-                    });
-                }
+                c.pending.store(true, Ordering::Release);
+                new_jobs.push(Job {
+                    channel: ci,
+                    arrived_ns,
+                });
             }
         }
         if !new_jobs.is_empty() {

@@ -1,0 +1,691 @@
+//! `rotorwatch serve` as a separate process, fed through real iceoryx2 shared memory by a
+//! second process (`rotorwatch publish`) or by this test process (the library's
+//! publisher, for the malformed frames), and read over real HTTP.
+//!
+//! Every test has its own stream name and port, so parallel tests never meet. The CWRU
+//! record is read from `$ROTORWATCH_DATA` (default `../shared/data`); without it a test
+//! says why and passes, with `ROTORWATCH_REQUIRE_DATA=1` it fails.
+
+mod common;
+use common::data;
+use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader, Reject};
+use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
+use serde_json::Value;
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_rotorwatch");
+
+fn unique(what: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "test-{what}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A plain HTTP/1.1 GET: (status, body).
+fn get(port: u16, path: &str) -> Option<(u16, String)> {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).ok()?;
+    let text = String::from_utf8_lossy(&buf).into_owned();
+    let (head, body) = text.split_once("\r\n\r\n")?;
+    let status = head.split_whitespace().nth(1)?.parse().ok()?;
+    // Chunked bodies (axum streams none of ours, but be safe): undo the framing.
+    let body = if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
+        let mut out = String::new();
+        let mut rest = body;
+        while let Some((len, tail)) = rest.split_once("\r\n") {
+            let n = usize::from_str_radix(len.trim(), 16).ok()?;
+            if n == 0 {
+                break;
+            }
+            out.push_str(&tail[..n]);
+            rest = &tail[n + 2..];
+        }
+        out
+    } else {
+        body.to_string()
+    };
+    Some((status, body))
+}
+
+fn get_json(port: u16, path: &str) -> (u16, Value) {
+    let (status, body) = get(port, path).unwrap_or_else(|| panic!("GET {path} failed"));
+    let v = serde_json::from_str(&body).unwrap_or_else(|e| panic!("GET {path}: {e}: {body}"));
+    (status, v)
+}
+
+/// The value of the metric line `name{labels}` (labels in any order, all given ones
+/// present), summed over matching series.
+fn metric(text: &str, name: &str, labels: &[(&str, &str)]) -> Option<f64> {
+    let mut found = None;
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let Some((series, value)) = line.rsplit_once(' ') else {
+            continue;
+        };
+        let (n, l) = series.split_once('{').unwrap_or((series, ""));
+        if n != name {
+            continue;
+        }
+        if labels
+            .iter()
+            .all(|(k, v)| l.contains(&format!("{k}=\"{v}\"")))
+        {
+            *found.get_or_insert(0.0) += value.parse::<f64>().unwrap();
+        }
+    }
+    found
+}
+
+fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ok() {
+        assert!(
+            t0.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A daemon process; SIGKILLed if a test fails before it stops it.
+struct Daemon {
+    child: Option<Child>,
+    port: u16,
+    _dir: tempfile::TempDir,
+}
+
+impl Daemon {
+    fn start(config: &str) -> Daemon {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rotorwatch.toml");
+        std::fs::write(&path, config).unwrap();
+        let port = free_port();
+        let child = Command::new(BIN)
+            .args(["serve", "--config"])
+            .arg(&path)
+            .args(["--bind", &format!("127.0.0.1:{port}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut d = Daemon {
+            child: Some(child),
+            port,
+            _dir: dir,
+        };
+        wait_until("the daemon's /healthz", Duration::from_secs(20), || {
+            if let Some(c) = d.child.as_mut()
+                && let Ok(Some(status)) = c.try_wait()
+            {
+                let mut err = String::new();
+                c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+                panic!("the daemon exited with {status}: {err}");
+            }
+            get(port, "/healthz").is_some_and(|(s, _)| s == 200)
+        });
+        d
+    }
+
+    fn metrics(&self) -> String {
+        get(self.port, "/metrics").expect("GET /metrics").1
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+
+    /// SIGTERM, then the exit status and stderr.
+    fn terminate(mut self, deadline: Duration) -> (bool, String) {
+        let mut child = self.child.take().unwrap();
+        let ok = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -TERM failed");
+        let t0 = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if t0.elapsed() > deadline {
+                child.kill().ok();
+                panic!("the daemon did not stop within {deadline:?} of SIGTERM");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut err = String::new();
+        child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        (status.success(), err)
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().ok();
+            c.wait().ok();
+        }
+    }
+}
+
+/// The shaft speed of a record from its data set's manifest.
+fn manifest_rpm(path: &Path) -> f64 {
+    let manifest = path.parent().unwrap().join("manifest.csv");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let name = path.file_name().unwrap().to_str().unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "rpm").unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.split(',').next() == Some(name))
+        .unwrap_or_else(|| panic!("{name} not in {}", manifest.display()));
+    line.split(',').nth(col).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_cwru_inner_race_record_published_by_another_process_is_diagnosed_and_counted() {
+    let Some(path) = data("cwru/105.mat") else {
+        return;
+    };
+    let rpm = manifest_rpm(&path);
+    let stream = unique("cwru");
+    let daemon = Daemon::start(&format!(
+        r#"
+[analysis]
+window = 65536
+hop = 16384
+[[streams]]
+name = "{stream}"
+channels = 3
+sample_rate_hz = 12000
+max_frame_samples = 1024
+[[channels]]
+id = "de"
+stream = "{stream}"
+index = 0
+machine = "cwru-rig"
+bearing = "cwru-6205"
+unit = "g"
+speed = {{ source = "fixed", rpm = {rpm} }}
+"#
+    ));
+    let (status, ready) = get_json(daemon.port, "/readyz");
+    assert_eq!(status, 503, "not ready before any frame: {ready}");
+    let out = Command::new(BIN)
+        .args(["publish", "--stream", &stream, "--file"])
+        .arg(&path)
+        .args([
+            "--fs",
+            "12000",
+            "--rate",
+            "max",
+            "--frame-samples",
+            "1024",
+            "--wait-for-subscriber",
+            "10",
+            "--json",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let published: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let frames = published["frames"].as_f64().unwrap();
+    let samples = published["samples_per_channel"].as_f64().unwrap();
+    assert_eq!(published["dropped_deliveries"], 0);
+    // The last window ends at the last sample published.
+    wait_until(
+        "the window at the end of the record",
+        Duration::from_secs(30),
+        || {
+            let (_, c) = get_json(daemon.port, "/api/v1/channels/de");
+            c["report"]["first_sample_index"].as_f64() == Some(samples - 65_536.0)
+        },
+    );
+    let (status, c) = get_json(daemon.port, "/api/v1/channels/de");
+    assert_eq!(status, 200);
+    let r = &c["report"];
+    assert_eq!(
+        r["verdict"]["class"], "inner_race",
+        "{}",
+        r["verdict"]["summary"]
+    );
+    assert_eq!(r["shaft_rpm"].as_f64(), Some(rpm));
+    assert!(
+        r["stats"]["rms_mps2"].as_f64().unwrap() > 0.5,
+        "g scaled to m/s²: {r}"
+    );
+    let m = daemon.metrics();
+    let s = [("stream", stream.as_str())];
+    assert_eq!(
+        metric(&m, "rotorwatch_frames_received_total", &s),
+        Some(frames)
+    );
+    assert_eq!(
+        metric(&m, "rotorwatch_samples_received_total", &s),
+        Some(samples)
+    );
+    assert_eq!(metric(&m, "rotorwatch_sequence_gaps_total", &s), Some(0.0));
+    assert_eq!(metric(&m, "rotorwatch_frames_missed_total", &s), Some(0.0));
+    assert_eq!(
+        metric(&m, "rotorwatch_frames_rejected_total", &s),
+        Some(0.0)
+    );
+    let ch = [("channel", "de")];
+    assert_eq!(
+        metric(
+            &m,
+            "rotorwatch_verdict_class",
+            &[("channel", "de"), ("class", "inner_race")]
+        ),
+        Some(1.0)
+    );
+    assert!(
+        metric(
+            &m,
+            "rotorwatch_defect_line_snr_decibels",
+            &[("channel", "de"), ("defect", "bpfi")]
+        )
+        .unwrap()
+            > 6.0
+    );
+    assert!(metric(&m, "rotorwatch_windows_analyzed_total", &ch).unwrap() >= 1.0);
+    assert!(metric(&m, "rotorwatch_window_processing_seconds_count", &[]).unwrap() >= 1.0);
+    let (status, _) = get_json(daemon.port, "/readyz");
+    assert_eq!(status, 200);
+
+    // The spectra with their markers, and the errors of the API.
+    let (status, sp) = get_json(daemon.port, "/api/v1/channels/de/spectrum?kind=envelope");
+    assert_eq!(status, 200);
+    let n = sp["values"].as_array().unwrap().len();
+    assert!(n > 100 && n <= 4096 && sp["frequency_hz"].as_array().unwrap().len() == n);
+    let bpfi = rpm / 60.0 * 5.4152;
+    assert!(
+        sp["markers"].as_array().unwrap().iter().any(|m| m["label"] == "BPFI"
+            && (m["hz"].as_f64().unwrap() - bpfi).abs() < 0.01 * bpfi),
+        "{}",
+        sp["markers"]
+    );
+    let (status, sp) = get_json(daemon.port, "/api/v1/channels/de/spectrum");
+    assert_eq!((status, sp["kind"].as_str()), (200, Some("raw")));
+    for (path, code, what) in [
+        ("/api/v1/channels/nope", 404, "unknown_channel"),
+        ("/api/v1/channels/nope/spectrum", 404, "unknown_channel"),
+        (
+            "/api/v1/channels/de/spectrum?kind=cepstrum",
+            400,
+            "bad_parameter",
+        ),
+        (
+            "/api/v1/channels/de/spectrum?harmonics=0",
+            400,
+            "bad_parameter",
+        ),
+        (
+            "/api/v1/channels/de/spectrum?colour=red",
+            400,
+            "bad_parameter",
+        ),
+        ("/api/v2/nothing", 404, "not_found"),
+    ] {
+        let (status, e) = get_json(daemon.port, path);
+        assert_eq!(
+            (status, e["error"]["code"].as_str()),
+            (code, Some(what)),
+            "{path}: {e}"
+        );
+    }
+    let (status, api) = get_json(daemon.port, "/api/v1/openapi.json");
+    assert_eq!(status, 200);
+    assert!(api["paths"]["/api/v1/channels/{id}/spectrum"].is_object());
+
+    let (ok, log) = daemon.terminate(Duration::from_secs(15));
+    assert!(ok, "exit status after SIGTERM: {log}");
+    assert!(
+        log.contains("shutting down") && log.contains("stopped"),
+        "{log}"
+    );
+}
+
+fn tone_frame(seq: u64, n: usize, channels: usize, fs: f64) -> (FrameHeader, Vec<f32>) {
+    let mut payload = Vec::with_capacity(n * channels);
+    for c in 0..channels {
+        for i in 0..n {
+            let t = (seq as usize * n + i) as f64 / fs;
+            let noise = (((seq as usize * n + i) * 2_654_435_761usize + c * 97) % 1000) as f64
+                / 1000.0
+                - 0.5;
+            payload.push(((std::f64::consts::TAU * 157.0 * t).sin() + noise) as f32);
+        }
+    }
+    let header = FrameHeader {
+        version: FRAME_ABI_VERSION,
+        channel_count: channels as u32,
+        samples_per_channel: n as u32,
+        sample_rate_hz: fs,
+        seq,
+        first_sample_index: seq * n as u64,
+        ..FrameHeader::default()
+    };
+    (header, payload)
+}
+
+#[test]
+fn every_malformed_frame_is_rejected_by_reason_and_the_good_ones_after_it_are_served() {
+    let stream = unique("bad");
+    let daemon = Daemon::start(&format!(
+        r#"
+[analysis]
+window = 8192
+hop = 2048
+[[streams]]
+name = "{stream}"
+channels = 2
+max_frame_samples = 1024
+[[channels]]
+id = "a"
+stream = "{stream}"
+index = 0
+bearing = "cwru-6205"
+speed = {{ source = "fixed", rpm = 1800 }}
+[[channels]]
+id = "b"
+stream = "{stream}"
+index = 1
+bearing = "cwru-6205"
+speed = {{ source = "fixed", rpm = 1800 }}
+"#
+    ));
+    let mut publisher = FramePublisher::new(
+        &stream,
+        PublisherOptions {
+            max_block: Duration::from_millis(200),
+            max_frame_len: 4 * 1024,
+            own_signals: true,
+        },
+    )
+    .unwrap();
+    assert!(publisher.wait_for_subscribers(1, Duration::from_secs(10)));
+    let (n, fs) = (1024, 12_000.0);
+    let mut seq = 0;
+    let mut good = 0u64;
+    let mut send_good = |publisher: &mut FramePublisher, seq: &mut u64, k: usize| {
+        for _ in 0..k {
+            let (h, p) = tone_frame(*seq, n, 2, fs);
+            publisher.send(&h, &p).unwrap();
+            *seq += 1;
+            good += 1;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
+    send_good(&mut publisher, &mut seq, 12);
+    wait_until("the first windows", Duration::from_secs(20), || {
+        let (_, c) = get_json(daemon.port, "/api/v1/channels/a");
+        c["windows"].as_u64().unwrap_or(0) >= 1
+    });
+    let windows_before = get_json(daemon.port, "/api/v1/channels/a").1["windows"]
+        .as_u64()
+        .unwrap();
+    // Each kind of malformed frame, with the reason it must be counted under. Every one
+    // but the wrong-version frame (whose header cannot be trusted at all) moves the
+    // sequence on, so the good frames after them continue without a gap.
+    let mut bad: Vec<(Reject, FrameHeader, Vec<f32>)> = Vec::new();
+    let (h3, p3) = tone_frame(seq, n, 3, fs);
+    bad.push((Reject::ChannelCount, h3, p3));
+    let (h, p) = tone_frame(seq + 1, n, 2, fs);
+    bad.push((
+        Reject::Length,
+        FrameHeader {
+            samples_per_channel: 1000,
+            ..h
+        },
+        p,
+    ));
+    let (h, p) = tone_frame(seq + 2, n, 2, fs);
+    bad.push((
+        Reject::SampleRateInvalid,
+        FrameHeader {
+            sample_rate_hz: 0.0,
+            ..h
+        },
+        p,
+    ));
+    let (h, p) = tone_frame(seq + 3, n, 2, fs);
+    bad.push((
+        Reject::SampleRateChanged,
+        FrameHeader {
+            sample_rate_hz: 24_000.0,
+            ..h
+        },
+        p,
+    ));
+    let (h, mut p) = tone_frame(seq + 4, n, 2, fs);
+    p[100] = f32::NAN;
+    bad.push((Reject::NonFinite, h, p));
+    let (h, mut p) = tone_frame(seq + 5, n, 2, fs);
+    p[n + 7] = f32::INFINITY;
+    bad.push((Reject::NonFinite, h, p));
+    let (h, p) = tone_frame(seq + 6, n, 2, fs);
+    bad.push((Reject::SeqBackwards, FrameHeader { seq: 3, ..h }, p));
+    let (h, p) = tone_frame(seq + 6, n, 2, fs);
+    bad.push((Reject::Version, FrameHeader { version: 2, ..h }, p));
+    for (_, h, p) in &bad {
+        publisher.send(h, p).unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    seq += 6;
+    send_good(&mut publisher, &mut seq, 12);
+    let s = stream.as_str();
+    wait_until("every good frame counted", Duration::from_secs(20), || {
+        metric(
+            &daemon.metrics(),
+            "rotorwatch_frames_received_total",
+            &[("stream", s)],
+        ) == Some(good as f64)
+    });
+    let m = daemon.metrics();
+    for r in Reject::ALL {
+        let want = bad.iter().filter(|(why, _, _)| *why == r).count() as f64;
+        assert_eq!(
+            metric(
+                &m,
+                "rotorwatch_frames_rejected_total",
+                &[("stream", s), ("reason", r.name())]
+            ),
+            Some(want),
+            "reason {}",
+            r.name()
+        );
+    }
+    assert_eq!(
+        metric(&m, "rotorwatch_sequence_gaps_total", &[("stream", s)]),
+        Some(0.0)
+    );
+    wait_until(
+        "windows from the frames after the bad ones",
+        Duration::from_secs(20),
+        || {
+            let (_, c) = get_json(daemon.port, "/api/v1/channels/a");
+            c["windows"].as_u64().unwrap_or(0) > windows_before
+        },
+    );
+    let (_, streams) = get_json(daemon.port, "/api/v1/streams");
+    assert_eq!(streams["streams"][0]["rejected_total"], bad.len());
+    assert_eq!(get(daemon.port, "/healthz").unwrap().0, 200);
+}
+
+#[test]
+fn a_publisher_killed_with_sigkill_makes_the_stream_stale_and_a_new_one_recovers_it() {
+    let Some(path) = data("cwru/105.mat") else {
+        return;
+    };
+    let stream = unique("kill");
+    let daemon = Daemon::start(&format!(
+        r#"
+[analysis]
+window = 16384
+hop = 4096
+[[streams]]
+name = "{stream}"
+channels = 1
+sample_rate_hz = 12000
+max_frame_samples = 1024
+stale_after_ms = 300
+[[channels]]
+id = "de"
+stream = "{stream}"
+index = 0
+bearing = "cwru-6205"
+unit = "g"
+speed = {{ source = "fixed", rpm = 1797 }}
+"#
+    ));
+    let publish = || {
+        Command::new(BIN)
+            .args(["publish", "--stream", &stream, "--file"])
+            .arg(&path)
+            .args(["--channel", "DE", "--fs", "12000", "--loop", "--quiet"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let windows = || {
+        get_json(daemon.port, "/api/v1/channels/de").1["windows"]
+            .as_u64()
+            .unwrap()
+    };
+    let stale = || get_json(daemon.port, "/api/v1/channels/de").1["stream"]["stale"] == true;
+    let mut first = publish();
+    wait_until(
+        "windows from the first publisher",
+        Duration::from_secs(20),
+        || windows() >= 2,
+    );
+    assert!(!stale());
+    let killed = Command::new("kill")
+        .args(["-KILL", &first.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    first.wait().unwrap();
+    wait_until("the stream reported stale", Duration::from_secs(10), stale);
+    let s = stream.as_str();
+    assert_eq!(
+        metric(
+            &daemon.metrics(),
+            "rotorwatch_stream_stale",
+            &[("stream", s)]
+        ),
+        Some(1.0)
+    );
+    let before = windows();
+    let mut second = publish();
+    wait_until("the stream recovered", Duration::from_secs(20), || !stale());
+    wait_until("new windows", Duration::from_secs(20), || {
+        windows() > before + 1
+    });
+    let m = daemon.metrics();
+    assert_eq!(
+        metric(&m, "rotorwatch_stream_stale", &[("stream", s)]),
+        Some(0.0)
+    );
+    assert!(metric(&m, "rotorwatch_publisher_restarts_total", &[("stream", s)]).unwrap() >= 1.0);
+    assert!(metric(&m, "rotorwatch_stream_stale_events_total", &[("stream", s)]).unwrap() >= 1.0);
+    let pid = daemon.pid();
+    second.kill().ok();
+    second.wait().ok();
+    let (ok, log) = daemon.terminate(Duration::from_secs(15));
+    assert!(ok, "daemon {pid}: {log}");
+    assert!(
+        log.contains("stream stale") && log.contains("stream recovered"),
+        "{log}"
+    );
+}
+
+#[test]
+fn check_config_lists_every_problem_and_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        r#"
+[analysis]
+window = 1000
+[[streams]]
+name = "s 1"
+channels = 1
+[[channels]]
+id = "x"
+stream = "s2"
+index = 0
+bearing = "nope"
+speed = { source = "fixed", rpm = 0 }
+"#,
+    )
+    .unwrap();
+    let out = Command::new(BIN)
+        .arg("check-config")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for p in [
+        "analysis.window",
+        "streams[0].name",
+        "channels[0].stream",
+        "channels[0].bearing",
+        "channels[0].speed.rpm",
+    ] {
+        assert!(err.contains(p), "{p} missing from: {err}");
+    }
+    // The same file stops `serve` before anything starts.
+    let out = Command::new(BIN)
+        .args(["serve", "--config"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let demo = Command::new(BIN)
+        .args(["check-config", "/no/such/file.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(demo.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&demo.stderr).contains("/no/such/file.toml"));
+}

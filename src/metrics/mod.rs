@@ -188,7 +188,8 @@ impl Metrics {
                 "rotorwatch_window_processing_seconds",
                 "Time to analyse one window.",
                 vec![
-                    0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 1.0,
+                    0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003, 0.005, 0.0075, 0.01,
+                    0.02, 0.05, 0.1, 0.25, 1.0,
                 ],
             ),
             latency: histogram(
@@ -196,7 +197,8 @@ impl Metrics {
                 "rotorwatch_ingest_to_report_latency_seconds",
                 "From the arrival of the frame that completed a window to its report.",
                 vec![
-                    0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0,
+                    0.001, 0.002, 0.003, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1,
+                    0.25, 0.5, 1.0, 2.5, 5.0,
                 ],
             ),
             frames: counter(

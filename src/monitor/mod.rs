@@ -251,7 +251,15 @@ impl Monitor {
             });
         }
         let mut channels = Vec::with_capacity(cfg.channels.len());
+        let mut ordinal: std::collections::HashMap<&str, u64> = Default::default();
         for c in &cfg.channels {
+            // The channels of a stream take their windows at staggered phases of the hop,
+            // so that a frame makes a few of them due, not all at once: the pool sees an
+            // even load and a window waits for the ones before it only briefly.
+            let in_stream = cfg.channels.iter().filter(|o| o.stream == c.stream).count() as u64;
+            let k = ordinal.entry(c.stream.as_str()).or_insert(0);
+            let phase = *k * hop as u64 / in_stream.max(1);
+            *k += 1;
             let stream_index = streams
                 .iter()
                 .position(|s| s.name == c.stream)
@@ -273,7 +281,7 @@ impl Monitor {
                 latest: Mutex::new(None),
                 windows: AtomicU64::new(0),
                 skipped: Default::default(),
-                next_due: AtomicU64::new(window as u64),
+                next_due: AtomicU64::new(window as u64 + phase),
                 pending: AtomicBool::new(false),
                 work: Mutex::new((None, 0)),
             }));

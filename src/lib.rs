@@ -33,4 +33,5 @@ pub mod ingest;
 pub mod metrics;
 pub mod monitor;
 pub mod runtime;
+pub mod signatures;
 pub mod sim;

@@ -7,6 +7,7 @@ use crate::bearing::{BearingGeometry, Catalogue, Family};
 use crate::diagnosis::{Analyzer, FaultClass, Report, Settings};
 use crate::dsp::resample::decimate;
 use crate::ingest::file::{Recording, Sourced, read_recording};
+use crate::signatures::{DEFAULT_LIBRARY_PATH, Library, LibraryError, Match};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -65,6 +66,91 @@ pub struct AnalyzeArgs {
     /// Print only the one-line summary per file.
     #[arg(long, short)]
     pub quiet: bool,
+    /// The fault-signature library to match each report against (`rotorwatch signatures
+    /// build`). The match is printed beside the verdict and never changes it; without a
+    /// usable library the output says why the match is unavailable.
+    #[arg(long, value_name = "PATH", default_value = DEFAULT_LIBRARY_PATH)]
+    pub library: PathBuf,
+}
+
+/// The signature match of one report, as printed beside the verdict.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MatchOutcome {
+    /// Whether a match was made.
+    pub available: bool,
+    /// The library file.
+    pub library: PathBuf,
+    /// Why not, when it was not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unavailable: Option<String>,
+    /// The match, when there is one.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub result: Option<Match>,
+}
+
+impl MatchOutcome {
+    fn of(
+        library: &std::result::Result<Library, LibraryError>,
+        path: &Path,
+        bearing: &str,
+        report: &Report,
+    ) -> MatchOutcome {
+        let (result, unavailable) = match library {
+            Err(e) => (None, Some(e.to_string())),
+            Ok(lib) => match lib.match_report(bearing, report) {
+                Ok(m) => (Some(m), None),
+                Err(e) => (None, Some(format!("{bearing}: {e}"))),
+            },
+        };
+        MatchOutcome {
+            available: result.is_some(),
+            library: path.to_path_buf(),
+            unavailable,
+            result,
+        }
+    }
+
+    /// A short form for one-line output: `ball 0.74` or `unavailable`.
+    fn short(&self) -> String {
+        match &self.result {
+            Some(m) => format!("{} {:.2}", m.best.id(), m.similarity),
+            None => "unavailable".into(),
+        }
+    }
+
+    /// The lines of the human report.
+    fn text(&self) -> String {
+        let mut s = String::new();
+        match &self.result {
+            Some(m) => {
+                let _ = writeln!(
+                    s,
+                    "match     {} (signatures of {}, {:.0}–{:.0} r/min interpolated)",
+                    m.summary,
+                    self.library.display(),
+                    m.between_rpm.0,
+                    m.between_rpm.1
+                );
+                let _ = writeln!(
+                    s,
+                    "          similarity: {}",
+                    m.classes
+                        .iter()
+                        .map(|c| format!("{} {:.2}", c.class, c.similarity))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "match     unavailable: {}; the verdict stands on the evidence alone",
+                    self.unavailable.as_deref().unwrap_or("no library")
+                );
+            }
+        }
+        s
+    }
 }
 
 /// Everything resolved about one recording before analysis.
@@ -129,6 +215,12 @@ pub fn run(args: &AnalyzeArgs) -> Result<ExitCode> {
         fixed_band_hz: band,
         ..Settings::default()
     });
+    let library = Library::load(&args.library);
+    if let Err(e) = &library
+        && (args.json || args.quiet || args.files.len() > 1)
+    {
+        eprintln!("rotorwatch: signature match unavailable: {e}");
+    }
     let many = args.files.len() > 1;
     let mut totals: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failures = 0usize;
@@ -137,7 +229,7 @@ pub fn run(args: &AnalyzeArgs) -> Result<ExitCode> {
             let bearing = catalogue
                 .get(&p.bearing.value)
                 .expect("bearing resolved from the catalogue");
-            analyse_one(args, &mut analyzer, &p, bearing, many)
+            analyse_one(args, &mut analyzer, &library, &p, bearing, many)
         });
         match outcome {
             Ok(classes) => {
@@ -399,11 +491,13 @@ struct JsonOut<'a> {
     prepared: &'a Prepared,
     block: Option<(usize, usize)>,
     report: &'a Report,
+    signature_match: &'a MatchOutcome,
 }
 
 fn analyse_one(
     args: &AnalyzeArgs,
     analyzer: &mut Analyzer,
+    library: &std::result::Result<Library, LibraryError>,
     p: &Prepared,
     bearing: &BearingGeometry,
     many: bool,
@@ -440,11 +534,13 @@ fn analyse_one(
     for (bi, &(a, b)) in blocks.iter().enumerate() {
         let report = analyzer.analyze(&p.samples[a..b], fs, shaft_hz, bearing);
         classes.push(report.verdict.class);
+        let matched = MatchOutcome::of(library, &args.library, &p.bearing.value, &report);
         if args.json {
             let out = JsonOut {
                 prepared: p,
                 block: args.segment.map(|_| (a, b)),
                 report: &report,
+                signature_match: &matched,
             };
             println!("{}", serde_json::to_string(&out)?);
         } else if many || args.quiet {
@@ -455,18 +551,24 @@ fn analyse_one(
             let block = args
                 .segment
                 .map_or(String::new(), |_| format!(" block {}", bi + 1));
-            println!("{name}{block}: {}", report.verdict.summary);
+            println!(
+                "{name}{block}: {} [signature match: {}]",
+                report.verdict.summary,
+                matched.short()
+            );
         } else if args.segment.is_some() {
             println!(
-                "block {} [{a}..{b}) {:.2} s: RMS {:.3} kurtosis {:.1}: {}",
+                "block {} [{a}..{b}) {:.2} s: RMS {:.3} kurtosis {:.1}: {} [signature match: {}]",
                 bi + 1,
                 a as f64 / fs,
                 report.stats.rms,
                 report.stats.kurtosis,
-                report.verdict.summary
+                report.verdict.summary,
+                matched.short()
             );
         } else {
             print!("{}", report_text(p, &report));
+            print!("{}", matched.text());
         }
         if let Some(out) = &args.plot {
             let target = if many || args.segment.is_some() {

@@ -6,6 +6,7 @@ pub mod analyze;
 pub mod plot;
 pub mod publish;
 pub mod serve;
+pub mod signatures;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -35,6 +36,8 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Check a daemon configuration file: every problem with its key path.
     CheckConfig(serve::CheckConfigArgs),
+    /// Build, list and show the fault-signature library that the rotor model generates.
+    Signatures(signatures::SignaturesArgs),
 }
 
 /// An error that carries its own exit code (2 for bad input, 1 otherwise).
@@ -55,6 +58,7 @@ pub fn main() -> ExitCode {
         Command::IngestCheck(args) => publish::check(args),
         Command::Serve(args) => serve::run(args),
         Command::CheckConfig(args) => serve::check(args),
+        Command::Signatures(args) => signatures::run(args),
     };
     match result {
         Ok(code) => code,

@@ -558,3 +558,167 @@ fn on_cwru_and_mfpt_the_match_agrees_with_the_truth_at_least_as_often_as_the_ver
         t.verdict.right()
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// The command line
+// ---------------------------------------------------------------------------------------
+
+fn rotorwatch(args: &[&str], dir: &Path) -> (bool, Option<i32>, String, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rotorwatch"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_commands_build_list_show_and_analyze_prints_the_match_or_why_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A daemon configuration: keys other than [signatures] and channels[].bearing are
+    // not this command's business.
+    std::fs::write(
+        d.join("rotorwatch.toml"),
+        "data_dir = \"state\"\n[http]\nbind = \"127.0.0.1:0\"\n\
+         [signatures]\nrpm_from = 600.0\nrpm_to = 660.0\nrpm_step = 60.0\nsizes_m = [0.5e-3]\n\
+         record_seconds = 1.0\ntransient_periods = 10.0\n\
+         [[channels]]\nid = \"a\"\nbearing = \"paper\"\n[[channels]]\nid = \"b\"\nbearing = \"paper\"\n",
+    )
+    .unwrap();
+    let (ok, _, out, err) = rotorwatch(&["signatures", "build", "--config", "rotorwatch.toml"], d);
+    assert!(ok, "{err}");
+    assert!(out.contains("8 simulated, 0 reused"), "{out}");
+    assert!(d.join("state/signatures.json").is_file(), "{out}");
+    let lib = "state/signatures.json";
+    let (ok, _, out, err) = rotorwatch(&["signatures", "list", "--library", lib], d);
+    assert!(ok, "{err}");
+    assert!(out.contains("bearing   paper"), "{out}");
+    assert!(out.contains("600–660 r/min every 60"), "{out}");
+    let (ok, _, out, err) = rotorwatch(
+        &["signatures", "show", "--library", lib, "--bearing", "paper"],
+        d,
+    );
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("BPFI-1x") && out.contains("inner 0.5mm"),
+        "{out}"
+    );
+    // A record between the grid speeds, analysed with and without the library.
+    let (ok, _, _, err) = rotorwatch(
+        &[
+            "simulate",
+            "--rpm",
+            "630",
+            "--fault",
+            "inner",
+            "--size",
+            "0.45e-3",
+            "--slip",
+            "0.01",
+            "--noise",
+            "0.2",
+            "--seed",
+            "9",
+            "--seconds",
+            "1",
+            "--transient-periods",
+            "10",
+            "--out",
+            "inner.wav",
+        ],
+        d,
+    );
+    assert!(ok, "{err}");
+    let analyze = |library: &str| {
+        rotorwatch(
+            &[
+                "analyze",
+                "inner.wav",
+                "--bearing",
+                "paper",
+                "--rpm",
+                "630",
+                "--unit",
+                "m/s2",
+                "--library",
+                library,
+            ],
+            d,
+        )
+    };
+    let (ok, _, out, err) = analyze(lib);
+    assert!(ok, "{err}");
+    assert!(out.contains("verdict   inner race defect"), "{out}");
+    assert!(
+        out.contains("match     fits the inner race signature best"),
+        "{out}"
+    );
+    assert!(out.contains("600–660 r/min interpolated"), "{out}");
+    let (ok, _, out, _) = analyze("nowhere.json");
+    assert!(ok, "a missing library leaves the verdict standing");
+    assert!(out.contains("verdict   inner race defect"), "{out}");
+    assert!(
+        out.contains("match     unavailable: no signature library at nowhere.json"),
+        "{out}"
+    );
+    std::fs::write(
+        d.join("cut.json"),
+        "{\"format\":\"rotorwatch-signatures\",\"format_",
+    )
+    .unwrap();
+    let (ok, _, out, _) = analyze("cut.json");
+    assert!(ok);
+    assert!(
+        out.contains("match     unavailable: signature library cut.json is corrupt"),
+        "{out}"
+    );
+    // JSON carries the match beside the report.
+    let (ok, _, out, err) = rotorwatch(
+        &[
+            "analyze",
+            "inner.wav",
+            "--bearing",
+            "paper",
+            "--rpm",
+            "630",
+            "--unit",
+            "m/s2",
+            "--library",
+            lib,
+            "--json",
+        ],
+        d,
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["signature_match"]["available"], true);
+    assert_eq!(v["signature_match"]["best"], "inner_race");
+    assert_eq!(v["report"]["verdict"]["class"], "inner_race");
+    // A wrong key in [signatures] is a usage error naming it.
+    std::fs::write(d.join("bad.toml"), "[signatures]\nrpm_form = 600.0\n").unwrap();
+    let (ok, code, _, err) = rotorwatch(
+        &[
+            "signatures",
+            "build",
+            "--config",
+            "bad.toml",
+            "--bearing",
+            "paper",
+        ],
+        d,
+    );
+    assert!(!ok && code == Some(2), "{err}");
+    assert!(err.contains("rpm_form"), "{err}");
+    let (ok, code, _, err) = rotorwatch(&["signatures", "list", "--library", "nowhere.json"], d);
+    assert!(!ok && code == Some(2), "{err}");
+    assert!(
+        err.contains("no signature library at nowhere.json"),
+        "{err}"
+    );
+}

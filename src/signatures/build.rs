@@ -438,3 +438,112 @@ pub fn build(
         reused,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::params::PAPER_RIG;
+
+    #[test]
+    fn an_entry_key_changes_with_every_input_and_not_with_the_grid() {
+        let cat = Catalogue::builtin();
+        let g = cat.get("cwru-6205").unwrap();
+        let spec = LibrarySpec::default();
+        let key = |spec: &LibrarySpec, g: &BearingGeometry, rpm, class, size| {
+            entry_key(spec, PAPER_RIG, g, rpm, class, size)
+        };
+        let base = key(&spec, g, 1200.0, SignatureClass::Inner, Some(3e-4));
+        assert_eq!(
+            base,
+            key(&spec, g, 1200.0, SignatureClass::Inner, Some(3e-4))
+        );
+        let wider = LibrarySpec {
+            rpm_to: 2400.0,
+            sizes_m: vec![3e-4, 6e-4, 9e-4],
+            ..spec.clone()
+        };
+        assert_eq!(
+            base,
+            key(&wider, g, 1200.0, SignatureClass::Inner, Some(3e-4))
+        );
+        let noisier = LibrarySpec {
+            noise_rms: 0.3,
+            ..spec.clone()
+        };
+        for other in [
+            key(&noisier, g, 1200.0, SignatureClass::Inner, Some(3e-4)),
+            key(
+                &spec,
+                cat.get("mfpt").unwrap(),
+                1200.0,
+                SignatureClass::Inner,
+                Some(3e-4),
+            ),
+            key(&spec, g, 1260.0, SignatureClass::Inner, Some(3e-4)),
+            key(&spec, g, 1200.0, SignatureClass::Outer, Some(3e-4)),
+            key(&spec, g, 1200.0, SignatureClass::Inner, Some(6e-4)),
+            entry_key(
+                &spec,
+                "other model",
+                g,
+                1200.0,
+                SignatureClass::Inner,
+                Some(3e-4),
+            ),
+        ] {
+            assert_ne!(base, other);
+        }
+    }
+
+    #[test]
+    fn a_build_lists_every_problem_before_anything_runs() {
+        let cat = Catalogue::builtin();
+        let spec = LibrarySpec {
+            rpm_step: -1.0,
+            ..LibrarySpec::default()
+        };
+        let bearings = vec!["cwru-6025".to_string(), "paper".into(), "paper".into()];
+        let req = BuildRequest {
+            spec: &spec,
+            model_toml: PAPER_RIG,
+            model_source: "built-in",
+            catalogue: &cat,
+            bearings: &bearings,
+            previous: None,
+            threads: 1,
+            path: Path::new("x.json"),
+            created_unix_s: 0,
+        };
+        let mut calls = 0;
+        let Err(BuildError::Invalid(p)) = build(&req, &mut |_| calls += 1) else {
+            panic!("an invalid request built");
+        };
+        assert_eq!(calls, 0);
+        assert_eq!(p.len(), 3, "{p:#?}");
+        assert!(p[0].starts_with("signatures.rpm_step:"), "{}", p[0]);
+        assert!(p[1].contains("unknown bearing \"cwru-6025\""), "{}", p[1]);
+        assert!(p[2].contains("\"paper\" is listed twice"), "{}", p[2]);
+        // A defect too narrow for the step: named with the entry it belongs to.
+        let spec = LibrarySpec {
+            sizes_m: vec![1e-6],
+            rpm_from: 600.0,
+            rpm_to: 600.0,
+            ..LibrarySpec::default()
+        };
+        let bearings = vec!["paper".to_string()];
+        let Err(BuildError::Invalid(p)) = build(
+            &BuildRequest {
+                spec: &spec,
+                bearings: &bearings,
+                ..req
+            },
+            &mut |_| {},
+        ) else {
+            panic!("a 1 um defect built");
+        };
+        assert!(
+            p.iter().all(|m| m.starts_with("paper at 600 r/min")),
+            "{p:#?}"
+        );
+    }
+}

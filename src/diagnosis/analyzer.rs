@@ -8,9 +8,9 @@ use super::lines::{LineCheck, LineKind, SearchSettings, check_lines};
 use super::speed::estimate_shaft_hz;
 use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
 use crate::bearing::{BearingGeometry, DefectFrequencies, Family};
-use crate::dsp::envelope::{SesScratch, ses, whiten};
-use crate::dsp::kurtogram::{Kurtogram, kurtogram, levels};
-use crate::dsp::peaks::{local_maxima, median};
+use crate::dsp::envelope::{SesScratch, ses, whiten_reusing};
+use crate::dsp::kurtogram::{Kurtogram, kurtogram_with, levels};
+use crate::dsp::peaks::{local_maxima, median, median_in_place};
 use crate::dsp::{Band, EnvelopeSpectrum, FftEngine, TimeStats};
 
 /// How blocks are analysed.
@@ -117,6 +117,10 @@ pub struct Analyzer {
     ses_scratch: SesScratch,
     median_scratch: Vec<f32>,
     last_white: Option<crate::dsp::Whitened>,
+    /// The transforms' input, and the vectors of earlier whitened blocks, reused.
+    white_buf: Vec<f32>,
+    spare_white: Option<crate::dsp::Whitened>,
+    spare_sub_white: Option<crate::dsp::Whitened>,
     /// The settings in force.
     pub settings: Settings,
 }
@@ -191,7 +195,9 @@ impl Analyzer {
         bearing: &BearingGeometry,
         reuse: Option<&Kurtogram>,
     ) -> Report {
-        self.last_white = None;
+        if let Some(w) = self.last_white.take() {
+            self.spare_white = Some(w);
+        }
         let nominal = match speed {
             Speed::Known(v) => v,
             Speed::Estimate { nominal_hz, .. } => nominal_hz,
@@ -222,7 +228,13 @@ impl Analyzer {
             report.verdict.evidence.push(reason);
             return report;
         }
-        let Some(white) = whiten(&mut self.fft, fs_hz, x) else {
+        let Some(white) = whiten_reusing(
+            &mut self.fft,
+            fs_hz,
+            x,
+            &mut self.white_buf,
+            self.spare_white.take(),
+        ) else {
             report.verdict.summary = "no signal: block too short".into();
             return report;
         };
@@ -300,12 +312,22 @@ impl Analyzer {
                 k.clone()
             } else if kn < x.len() {
                 let start = (x.len() - kn) / 2;
-                match whiten(&mut self.fft, fs_hz, &x[start..start + kn]) {
-                    Some(sub) => kurtogram(&mut self.fft, &sub, &lv),
-                    None => kurtogram(&mut self.fft, &white, &lv),
+                match whiten_reusing(
+                    &mut self.fft,
+                    fs_hz,
+                    &x[start..start + kn],
+                    &mut self.white_buf,
+                    self.spare_sub_white.take(),
+                ) {
+                    Some(sub) => {
+                        let k = kurtogram_with(&mut self.fft, &sub, &lv, &mut self.ses_scratch);
+                        self.spare_sub_white = Some(sub);
+                        k
+                    }
+                    None => kurtogram_with(&mut self.fft, &white, &lv, &mut self.ses_scratch),
                 }
             } else {
-                kurtogram(&mut self.fft, &white, &lv)
+                kurtogram_with(&mut self.fft, &white, &lv, &mut self.ses_scratch)
             };
             candidates.push(("full band", full));
             if let Some(best) = k.best().map(|c| c.band)
@@ -457,9 +479,10 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
         return 0.0;
     }
     let peak = power[lo..=hi].iter().cloned().fold(0.0f32, f32::max);
-    let mut around: Vec<f32> = power[lo.saturating_sub(span).max(1)..lo].to_vec();
-    around.extend_from_slice(&power[hi + 1..hi + 1 + span]);
-    let m = f64::from(median(&around, scratch));
+    scratch.clear();
+    scratch.extend_from_slice(&power[lo.saturating_sub(span).max(1)..lo]);
+    scratch.extend_from_slice(&power[hi + 1..hi + 1 + span]);
+    let m = f64::from(median_in_place(scratch));
     if m <= 0.0 {
         return 0.0;
     }

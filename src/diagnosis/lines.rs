@@ -16,7 +16,7 @@ use super::evidence::{evidence, mean_from_median};
 use super::verdict::FaultClass;
 use crate::bearing::{DefectFrequencies, Family};
 use crate::dsp::EnvelopeSpectrum;
-use crate::dsp::peaks::{interpolate, median};
+use crate::dsp::peaks::{interpolate, median_in_place};
 
 /// What a tested line is.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -131,6 +131,13 @@ const ANCHOR_EVIDENCE: f64 = 3.0;
 /// whose sidebands it carries (`None` inside: the shaft), with its frequency in Hz.
 type FamilyPlan = (Family, FaultClass, u32, Option<(Option<Family>, f64)>);
 
+/// Where a tested line was found and how strongly, for the lines that depend on it.
+#[derive(Clone, Copy)]
+struct Found {
+    found_hz: f64,
+    evidence: f64,
+}
+
 /// The outcome of one search window.
 struct Window {
     found_hz: f64,
@@ -215,9 +222,9 @@ pub fn check_lines(
                 tol: f64,
                 carrier_found: bool,
                 scratch: &mut Vec<f32>|
-     -> LineCheck {
+     -> Found {
         let w = test_window(ses, centre, tol, max_hz, scratch);
-        let check = LineCheck {
+        out.push(LineCheck {
             kind,
             label: kind.label(),
             class,
@@ -229,9 +236,11 @@ pub fn check_lines(
             unique: true,
             testable: w.testable,
             carrier_found,
-        };
-        out.push(check.clone());
-        check
+        });
+        Found {
+            found_hz: w.found_hz,
+            evidence: w.evidence,
+        }
     };
     // (family, class, harmonics, sideband modulation)
     let h = settings.harmonics;
@@ -363,17 +372,17 @@ fn local_floor(
     let left_hi = lo.saturating_sub(guard);
     let right_lo = (hi + guard + 1).min(n);
     let right_hi = (hi + guard + 1 + span).min(n);
-    let mut vals: Vec<f32> = Vec::with_capacity(2 * span);
+    scratch.clear();
     if left_hi > left_lo {
-        vals.extend_from_slice(&ses.power[left_lo..left_hi]);
+        scratch.extend_from_slice(&ses.power[left_lo..left_hi]);
     }
     if right_hi > right_lo {
-        vals.extend_from_slice(&ses.power[right_lo..right_hi]);
+        scratch.extend_from_slice(&ses.power[right_lo..right_hi]);
     }
-    if vals.len() < 8 {
+    if scratch.len() < 8 {
         return 0.0;
     }
-    let m = f64::from(median(&vals, scratch));
+    let m = f64::from(median_in_place(scratch));
     mean_from_median(m, ses.dof)
 }
 

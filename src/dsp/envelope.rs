@@ -108,8 +108,9 @@ impl Whitened {
     /// not kept by the whitening, so the top bin reads as if it were zero.
     pub fn hann_amplitude(&self) -> Vec<f32> {
         let m = self.bins.len();
+        let even = self.n.is_multiple_of(2);
         let x = |k: usize| -> Complex32 {
-            if k == 0 || (k == m - 1 && self.n.is_multiple_of(2)) {
+            if k == 0 || (k == m - 1 && even) {
                 Complex32::new(0.0, 0.0)
             } else {
                 self.bins[k] * self.raw_power[k].sqrt()
@@ -117,42 +118,81 @@ impl Whitened {
         };
         // Gain of the periodic Hann window: n/2; one-sided: twice, but for DC and Nyquist.
         let gain = self.n as f32 / 2.0;
-        (0..m)
-            .map(|k| {
-                let below = if k == 0 { x(1).conj() } else { x(k - 1) };
-                let above = if k + 1 < m { x(k + 1) } else { x(k - 1).conj() };
-                let w = x(k) * 0.5 - (below + above) * 0.25;
-                let two = if k == 0 || (k == m - 1 && self.n.is_multiple_of(2)) {
-                    1.0
-                } else {
-                    2.0
-                };
-                two * w.norm() / gain
-            })
-            .collect()
+        let mut out = Vec::with_capacity(m);
+        // X[k−1], X[k], X[k+1] slide along, so each bin is formed once, not three times.
+        let (mut prev, mut cur) = (Complex32::new(0.0, 0.0), x(0));
+        for k in 0..m {
+            let next = if k + 1 < m {
+                x(k + 1)
+            } else {
+                Complex32::new(0.0, 0.0)
+            };
+            let below = if k == 0 { next.conj() } else { prev };
+            let above = if k + 1 < m { next } else { prev.conj() };
+            let w = cur * 0.5 - (below + above) * 0.25;
+            let two = if k == 0 || (k == m - 1 && even) {
+                1.0
+            } else {
+                2.0
+            };
+            out.push(two * hypot(w) / gain);
+            prev = cur;
+            cur = next;
+        }
+        out
+    }
+}
+
+/// |z|, as `Complex32::norm` (libm's `hypotf`) gives it, without the call: the squares of
+/// two `f32` are exact in `f64` and their sum is rounded once, so the square root rounded
+/// to `f32` is what `hypotf` returns for finite input (glibc computes it the same way).
+#[inline]
+fn hypot(z: Complex32) -> f32 {
+    if z.re.is_finite() && z.im.is_finite() {
+        let (re, im) = (f64::from(z.re), f64::from(z.im));
+        (re * re + im * im).sqrt() as f32
+    } else {
+        z.norm()
     }
 }
 
 /// Whitens a block (see [`Whitened`]). Returns `None` for a block of fewer than 16
 /// samples.
 pub fn whiten(fft: &mut FftEngine, fs_hz: f64, x: &[f32]) -> Option<Whitened> {
+    whiten_reusing(fft, fs_hz, x, &mut Vec::new(), None)
+}
+
+/// As [`whiten`], with the transform's input copied into `buf` and the result written
+/// into the vectors of `spare` (a `Whitened` no longer needed), so that a caller that
+/// whitens block after block allocates nothing.
+pub fn whiten_reusing(
+    fft: &mut FftEngine,
+    fs_hz: f64,
+    x: &[f32],
+    buf: &mut Vec<f32>,
+    spare: Option<Whitened>,
+) -> Option<Whitened> {
     if x.len() < 16 {
         return None;
     }
     let n = prev_smooth(x.len());
     let x = &x[..n];
+    let (mut bins, mut raw_power) =
+        spare.map_or_else(|| (Vec::new(), Vec::new()), |w| (w.bins, w.raw_power));
     // No mean removal: the mean lands in bin 0 alone (rectangular window), which is
     // zeroed below.
-    let mut buf: Vec<f32> = x.to_vec();
-    let mut bins = vec![Complex32::new(0.0, 0.0); n / 2 + 1];
-    fft.rfft(&mut buf, &mut bins);
-    let mut raw_power = Vec::with_capacity(bins.len());
-    for c in bins.iter_mut() {
+    buf.clear();
+    buf.extend_from_slice(x);
+    // Every bin is written by the transform: no need to clear what a spare held.
+    bins.resize(n / 2 + 1, Complex32::new(0.0, 0.0));
+    fft.rfft(buf, &mut bins);
+    raw_power.clear();
+    raw_power.extend(bins.iter_mut().map(|c| {
         let p = c.norm_sqr();
-        raw_power.push(p);
         let scale = if p > 0.0 { 1.0 / p.sqrt() } else { 0.0 };
         *c *= scale;
-    }
+        p
+    }));
     bins[0] = Complex32::new(0.0, 0.0);
     if n.is_multiple_of(2) {
         let last = bins.len() - 1;
@@ -208,8 +248,8 @@ pub fn band_envelope(
     }
     .max(2);
     z.clear();
+    z.extend_from_slice(&w.bins[lo..hi]);
     z.resize(m, Complex32::new(0.0, 0.0));
-    z[..hi - lo].copy_from_slice(&w.bins[lo..hi]);
     fft.cfft(z, Direction::Inverse);
     w.fs_hz * m as f64 / w.n as f64
 }
@@ -250,8 +290,8 @@ impl EnvelopeSpectrum {
 /// Work buffers of [`ses`], kept between calls.
 #[derive(Debug, Default)]
 pub struct SesScratch {
-    z: Vec<Complex32>,
-    sks: Vec<f64>,
+    pub(crate) z: Vec<Complex32>,
+    pub(crate) sks: Vec<f64>,
     e: Vec<f32>,
     seg: Vec<f32>,
     spec: Vec<Complex32>,
@@ -318,10 +358,12 @@ pub fn ses(
     EnvelopeSpectrum {
         band,
         df_hz: rate / seg_len as f64,
-        power: power
-            .iter()
-            .map(|&p| (f64::from(p) * norm) as f32)
-            .collect(),
+        power: {
+            for p in power.iter_mut() {
+                *p = (f64::from(*p) * norm) as f32;
+            }
+            power
+        },
         segments,
         dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
         valid_hz: ((oversample - 1.0) * width).min(width),
@@ -355,6 +397,75 @@ mod tests {
         {
             assert!((a - b).abs() <= 1e-4 * peak, "bin {k}: {a} vs {b}");
         }
+    }
+
+    /// The Hann spectrum as first written: each bin's three neighbours formed anew and
+    /// the magnitude by `Complex32::norm`.
+    fn hann_amplitude_naive(w: &Whitened) -> Vec<f32> {
+        let m = w.bins.len();
+        let x = |k: usize| -> Complex32 {
+            if k == 0 || (k == m - 1 && w.n.is_multiple_of(2)) {
+                Complex32::new(0.0, 0.0)
+            } else {
+                w.bins[k] * w.raw_power[k].sqrt()
+            }
+        };
+        let gain = w.n as f32 / 2.0;
+        (0..m)
+            .map(|k| {
+                let below = if k == 0 { x(1).conj() } else { x(k - 1) };
+                let above = if k + 1 < m { x(k + 1) } else { x(k - 1).conj() };
+                let v = x(k) * 0.5 - (below + above) * 0.25;
+                let two = if k == 0 || (k == m - 1 && w.n.is_multiple_of(2)) {
+                    1.0
+                } else {
+                    2.0
+                };
+                two * v.norm() / gain
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_sliding_hann_spectrum_equals_the_naive_one() {
+        let mut rng = Lcg::new(12);
+        let mut fft = FftEngine::default();
+        for n in [16usize, 17, 1000, 4096, 65_536] {
+            let x: Vec<f32> = (0..n)
+                .map(|i| ((0.01 * i as f64).sin() + rng.normal()) as f32)
+                .collect();
+            let w = whiten(&mut fft, 1000.0, &x).unwrap();
+            let (fast, naive) = (w.hann_amplitude(), hann_amplitude_naive(&w));
+            assert_eq!(fast.len(), naive.len());
+            let exact = fast
+                .iter()
+                .zip(&naive)
+                .filter(|(a, b)| a.to_bits() == b.to_bits())
+                .count();
+            eprintln!("n {n}: {exact} of {} bins bit-identical", fast.len());
+            for (k, (a, b)) in fast.iter().zip(&naive).enumerate() {
+                // hypotf may round differently from f64 arithmetic on another libm.
+                assert!(
+                    (a - b).abs() <= f32::EPSILON * b.abs(),
+                    "n {n} bin {k}: {a} vs {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn whitening_into_spare_vectors_gives_the_same_result() {
+        let mut rng = Lcg::new(13);
+        let mut fft = FftEngine::default();
+        let a: Vec<f32> = (0..5000).map(|_| rng.normal() as f32).collect();
+        let b: Vec<f32> = (0..3000).map(|_| rng.normal() as f32).collect();
+        let mut buf = Vec::new();
+        let wa = whiten_reusing(&mut fft, 100.0, &a, &mut buf, None).unwrap();
+        let wb = whiten_reusing(&mut fft, 100.0, &b, &mut buf, Some(wa)).unwrap();
+        let direct = whiten(&mut fft, 100.0, &b).unwrap();
+        assert_eq!(wb.n, direct.n);
+        assert_eq!(wb.bins, direct.bins);
+        assert_eq!(wb.raw_power, direct.raw_power);
     }
 
     #[test]

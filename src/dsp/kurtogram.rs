@@ -11,7 +11,7 @@
 //! SK is 0 for Gaussian noise and grows with impulsiveness. The caller bounds the tree by
 //! the narrowest band that can still show a defect family with its sidebands.
 
-use super::envelope::{Band, FastLen, Whitened, band_envelope};
+use super::envelope::{Band, FastLen, SesScratch, Whitened, band_envelope};
 use super::fft::FftEngine;
 use rustfft::num_complex::Complex32;
 
@@ -110,10 +110,20 @@ fn sk_of(z: &[Complex32]) -> f64 {
 
 /// Computes the kurtogram of the whitened block `w` over the given levels.
 pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> Kurtogram {
+    kurtogram_with(fft, w, levels, &mut SesScratch::default())
+}
+
+/// As [`kurtogram`], with the band envelopes formed in the buffers of `sc` (those of the
+/// SES, which the analysis of a block uses next), so that nothing is allocated per band.
+pub fn kurtogram_with(
+    fft: &mut FftEngine,
+    w: &Whitened,
+    levels: &[(f64, usize)],
+    sc: &mut SesScratch,
+) -> Kurtogram {
     let nyq = w.fs_hz / 2.0;
-    let mut cells = Vec::new();
-    let mut z: Vec<Complex32> = Vec::new();
-    let mut sks: Vec<f64> = Vec::new();
+    let cells_total: usize = levels.iter().map(|&(_, nb)| nb).sum();
+    let mut cells = Vec::with_capacity(cells_total);
     for &(level, nb) in levels {
         let width = nyq / nb as f64;
         for index in 0..nb {
@@ -123,8 +133,8 @@ pub fn kurtogram(fft: &mut FftEngine, w: &Whitened, levels: &[(f64, usize)]) -> 
                 level,
                 kurtosis: 0.0,
             };
-            band_envelope(fft, w, &band, 1.0, FastLen::Radix23, &mut z);
-            let sk = robust_sk(&z, &mut sks);
+            band_envelope(fft, w, &band, 1.0, FastLen::Radix23, &mut sc.z);
+            let sk = robust_sk(&sc.z, &mut sc.sks);
             cells.push(KurtogramCell {
                 band: Band {
                     kurtosis: sk,

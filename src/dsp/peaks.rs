@@ -63,9 +63,17 @@ pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usi
     let mut candidates: Vec<usize> = (1..y.len().saturating_sub(1))
         .filter(|&k| y[k] > y[k - 1] && y[k] >= y[k + 1])
         .collect();
-    candidates.sort_by(|&a, &b| y[b].total_cmp(&y[a]));
-    let mut out: Vec<Peak> = Vec::new();
-    for &k in candidates.iter().take(8 * max_count.max(1)) {
+    // Highest first, equal heights in order of frequency (what a stable sort of the
+    // maxima by height gives); only the few that can be used are sorted.
+    let order = |a: &usize, b: &usize| y[*b].total_cmp(&y[*a]).then(a.cmp(b));
+    let take = 8 * max_count.max(1);
+    if candidates.len() > take {
+        candidates.select_nth_unstable_by(take - 1, order);
+        candidates.truncate(take);
+    }
+    candidates.sort_unstable_by(order);
+    let mut out: Vec<Peak> = Vec::with_capacity(max_count);
+    for &k in &candidates {
         let lo = k.saturating_sub(floor_bins);
         let hi = (k + floor_bins).min(y.len() - 1);
         let floor = median(&y[lo..=hi], &mut scratch);
@@ -83,13 +91,20 @@ pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usi
 /// Median of `y` (upper median for an even count), using `scratch` to avoid allocating
 /// on every call. 0 for an empty slice.
 pub fn median(y: &[f32], scratch: &mut Vec<f32>) -> f32 {
-    if y.is_empty() {
-        return 0.0;
-    }
     scratch.clear();
     scratch.extend_from_slice(y);
-    let mid = scratch.len() / 2;
-    let (_, m, _) = scratch.select_nth_unstable_by(mid, f32::total_cmp);
+    median_in_place(scratch)
+}
+
+/// Median of `v` (upper median for an even count) by selection, reordering `v`: for a
+/// caller that has gathered the values into a buffer of its own already. 0 for an empty
+/// slice.
+pub fn median_in_place(v: &mut [f32]) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
     *m
 }
 

@@ -19,6 +19,44 @@ pub fn mean(x: &[f32]) -> f64 {
     (acc.iter().sum::<f64>() + rest) / x.len() as f64
 }
 
+/// The mean of `x` exactly as [`mean`] sums it, with the largest and smallest sample
+/// (comparisons rather than `f32::max`, which must handle NaN, in the same eight lanes),
+/// in one pass. `x` must not be empty.
+fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
+    let mut acc = [0.0f64; 8];
+    let (mut his, mut los) = ([f32::MIN; 8], [f32::MAX; 8]);
+    let chunks = x.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
+    for &v in chunks.remainder() {
+        if v > his[0] {
+            his[0] = v;
+        }
+        if v < los[0] {
+            los[0] = v;
+        }
+    }
+    for c in chunks {
+        for (((a, h), l), &v) in acc
+            .iter_mut()
+            .zip(his.iter_mut())
+            .zip(los.iter_mut())
+            .zip(c)
+        {
+            *a += f64::from(v);
+            if v > *h {
+                *h = v;
+            }
+            if v < *l {
+                *l = v;
+            }
+        }
+    }
+    let mean = (acc.iter().sum::<f64>() + rest) / x.len() as f64;
+    let hi = his.iter().fold(f32::MIN, |a, &b| if b > a { b } else { a });
+    let lo = los.iter().fold(f32::MAX, |a, &b| if b < a { b } else { a });
+    (mean, hi, lo)
+}
+
 /// Statistics of one block of samples (after removing its mean, except `mean`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct TimeStats {
@@ -57,15 +95,20 @@ impl TimeStats {
                 levels: 0,
             };
         }
-        let mean = mean(x);
+        // Two passes: the mean with the extremes, then the moments about the mean with
+        // the samples at the extremes.
+        let (mean, hi, lo) = mean_and_range(x);
+        let (hi_cut, lo_cut) = (hi - 1e-3 * hi.abs(), lo + 1e-3 * lo.abs());
+        let (mut at_hi, mut at_lo) = (0usize, 0usize);
         let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
-        let (mut his, mut los) = ([f32::MIN; 8], [f32::MAX; 8]);
         let mut tail = (0.0f64, 0.0f64);
         let chunks = x.chunks_exact(4);
         for &v in chunks.remainder() {
             let d = f64::from(v) - mean;
             tail.0 += d * d;
             tail.1 += d * d * d * d;
+            at_hi += usize::from(v >= hi_cut);
+            at_lo += usize::from(v <= lo_cut);
         }
         for c in chunks {
             for ((a2, a4), &v) in s2.iter_mut().zip(s4.iter_mut()).zip(c) {
@@ -73,30 +116,10 @@ impl TimeStats {
                 let d2 = d * d;
                 *a2 += d2;
                 *a4 += d2 * d2;
+                at_hi += usize::from(v >= hi_cut);
+                at_lo += usize::from(v <= lo_cut);
             }
         }
-        // Comparisons rather than f32::max (which must handle NaN), in eight lanes.
-        let chunks = x.chunks_exact(8);
-        for &v in chunks.remainder() {
-            if v > his[0] {
-                his[0] = v;
-            }
-            if v < los[0] {
-                los[0] = v;
-            }
-        }
-        for c in chunks {
-            for ((h, l), &v) in his.iter_mut().zip(los.iter_mut()).zip(c) {
-                if v > *h {
-                    *h = v;
-                }
-                if v < *l {
-                    *l = v;
-                }
-            }
-        }
-        let hi = his.iter().fold(f32::MIN, |a, &b| if b > a { b } else { a });
-        let lo = los.iter().fold(f32::MAX, |a, &b| if b < a { b } else { a });
         let peak = (f64::from(hi) - mean).max(mean - f64::from(lo));
         let mut m2 = s2.iter().sum::<f64>() + tail.0;
         let mut m4 = s4.iter().sum::<f64>() + tail.1;
@@ -108,12 +131,6 @@ impl TimeStats {
         } else {
             (0.0, 0.0)
         };
-        let (hi_cut, lo_cut) = (hi - 1e-3 * hi.abs(), lo + 1e-3 * lo.abs());
-        let (mut at_hi, mut at_lo) = (0usize, 0usize);
-        for &v in x {
-            at_hi += usize::from(v >= hi_cut);
-            at_lo += usize::from(v <= lo_cut);
-        }
         let clipped = [at_hi, at_lo].iter().filter(|&&c| c >= 3).sum();
         TimeStats {
             n,

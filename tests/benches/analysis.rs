@@ -1,17 +1,26 @@
 //! The analysis chain's cost: one whole CWRU record (reading excluded; kurtogram, SES,
 //! indicators and verdict included), one daemon window of 65,536 samples, and the bare
-//! FFTs that window performs, replayed, so that their ratio can be read side by side.
+//! FFTs that window performs, replayed, so that their ratio can be read side by side; and
+//! the daemon's steady state: a 65,536-sample window at 25.6 kHz analysed with the
+//! kurtogram of an earlier window (the daemon reuses it for 3 windows of 4), plus the
+//! spectra and lines it serves.
 //!
 //! `cargo bench --bench analysis`. The record is `cwru/105.mat` from `$ROTORWATCH_DATA`
 //! (default `../shared/data`); without it a synthetic impulse train of the same length
 //! stands in, and the bench says so.
+//!
+//! With `ROTORWATCH_BENCH_REPEAT=K` the binary skips criterion and runs each case K times
+//! in `measured_*` functions, for an instruction count that other builds on the machine
+//! do not disturb:
+//! `valgrind --tool=callgrind --collect-atstart=no --toggle-collect='*measured_steady*' target/release/deps/analysis-…`.
 
-use criterion::{Criterion, criterion_group, criterion_main};
-use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, Settings};
-use rotorwatch::dsp::test_util::impulse_train;
-use rotorwatch::dsp::{Complex32, FftEngine, Transform};
+use criterion::{Criterion, criterion_group};
+use rotorwatch::bearing::{BearingGeometry, Catalogue};
+use rotorwatch::diagnosis::{Analyzer, Report, Settings};
+use rotorwatch::dsp::test_util::{Lcg, impulse_train};
+use rotorwatch::dsp::{Complex32, FftEngine, Kurtogram, Transform};
 use rotorwatch::ingest::file::read_recording;
+use rotorwatch::monitor::report::{envelope_view, lines_view, raw_view};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
@@ -41,6 +50,44 @@ fn record() -> (Vec<f32>, f64, f64, &'static str) {
     }
 }
 
+/// A daemon channel's window: 65,536 samples at 25.6 kHz of a machine at 1800 r/min, an
+/// outer-race impact series ringing at 3 kHz in noise, with a 1x line (as the throughput
+/// bench publishes on every fourth channel).
+fn daemon_window(bearing: &BearingGeometry) -> (Vec<f32>, f64, f64) {
+    let (fs, shaft_hz) = (25_600.0, 30.0);
+    let bpfo = bearing.orders().at(shaft_hz).bpfo_hz;
+    let mut rng = Lcg::new(17);
+    let x = impulse_train(fs, 65_536, bpfo, 3_000.0, 0.03, 0.0, 5)
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let t = i as f64 / fs;
+            (f64::from(v) + 0.3 * rng.normal() + 0.2 * (std::f64::consts::TAU * shaft_hz * t).sin())
+                as f32
+        })
+        .collect();
+    (x, fs, shaft_hz)
+}
+
+/// One steady-state window of the daemon: the analysis with a reused kurtogram, and what
+/// the daemon forms from it for serving.
+fn steady_window(
+    analyzer: &mut Analyzer,
+    x: &[f32],
+    fs: f64,
+    shaft_hz: f64,
+    bearing: &BearingGeometry,
+    k: &Kurtogram,
+) -> usize {
+    let r = analyzer.analyze_reusing(x, fs, shaft_hz, bearing, Some(k));
+    let w = analyzer.last_whitened().unwrap();
+    let raw = raw_view(&w.hann_amplitude(), w.df_hz());
+    let env = r.chosen_band().map(|b| envelope_view(&b.ses));
+    let lines = lines_view(&r);
+    black_box(&r);
+    raw.values.len() + env.map_or(0, |e| e.values.len()) + lines.len()
+}
+
 fn replay(fft: &mut FftEngine, log: &[Transform], real: &mut Vec<f32>, spec: &mut Vec<Complex32>) {
     for t in log {
         match *t {
@@ -62,6 +109,22 @@ fn replay(fft: &mut FftEngine, log: &[Transform], real: &mut Vec<f32>, spec: &mu
     }
 }
 
+/// The transforms of one analysis of `x`, as performed.
+fn transforms_of(analyzer: &mut Analyzer, run: impl Fn(&mut Analyzer) -> Report) -> Vec<Transform> {
+    run(analyzer);
+    analyzer.fft_mut().start_log();
+    run(analyzer);
+    let log = analyzer.fft_mut().take_log();
+    let points: usize = log
+        .iter()
+        .map(|t| match *t {
+            Transform::Real(n) | Transform::RealInverse(n) | Transform::Complex(n, _) => n,
+        })
+        .sum();
+    eprintln!("  {} transforms ({points} points in all)", log.len());
+    log
+}
+
 fn bench(c: &mut Criterion) {
     let (x, fs, shaft_hz, name) = record();
     let cat = Catalogue::builtin();
@@ -80,20 +143,8 @@ fn bench(c: &mut Criterion) {
 
     // One daemon window: 65,536 samples.
     let w = &x[..65_536];
-    analyzer.analyze(w, fs, shaft_hz, &bearing);
-    analyzer.fft_mut().start_log();
-    analyzer.analyze(w, fs, shaft_hz, &bearing);
-    let log = analyzer.fft_mut().take_log();
-    let points: usize = log
-        .iter()
-        .map(|t| match *t {
-            Transform::Real(n) | Transform::RealInverse(n) | Transform::Complex(n, _) => n,
-        })
-        .sum();
-    eprintln!(
-        "one 65536-sample window performs {} transforms ({points} points in all)",
-        log.len()
-    );
+    eprintln!("one 65536-sample window of {name}:");
+    let log = transforms_of(&mut analyzer, |a| a.analyze(w, fs, shaft_hz, &bearing));
     let mut group = c.benchmark_group("window 65536");
     group.bench_function("analysis", |b| {
         b.iter(|| black_box(analyzer.analyze(black_box(w), fs, shaft_hz, &bearing)))
@@ -105,7 +156,126 @@ fn bench(c: &mut Criterion) {
         b.iter(|| replay(&mut fft, black_box(&log), &mut real, &mut spec))
     });
     group.finish();
+
+    // The daemon's steady state: 25.6 kHz, kurtogram reused.
+    let (dx, dfs, dshaft) = daemon_window(&bearing);
+    let k = analyzer
+        .analyze(&dx, dfs, dshaft, &bearing)
+        .kurtogram
+        .unwrap();
+    let r = analyzer.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k));
+    eprintln!(
+        "daemon window (65536 samples at 25.6 kHz, kurtogram reused): verdict: {}",
+        r.verdict.summary
+    );
+    let log = transforms_of(&mut analyzer, |a| {
+        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k))
+    });
+    let mut group = c.benchmark_group("daemon window 65536 at 25.6 kHz, kurtogram reused");
+    group.bench_function("analysis and served views", |b| {
+        b.iter(|| {
+            black_box(steady_window(
+                &mut analyzer,
+                black_box(&dx),
+                dfs,
+                dshaft,
+                &bearing,
+                &k,
+            ))
+        })
+    });
+    replay(&mut fft, &log, &mut real, &mut spec);
+    group.bench_function("bare FFTs of the analysis", |b| {
+        b.iter(|| replay(&mut fft, black_box(&log), &mut real, &mut spec))
+    });
+    group.finish();
+}
+
+#[inline(never)]
+fn measured_record(
+    a: &mut Analyzer,
+    x: &[f32],
+    fs: f64,
+    shaft_hz: f64,
+    b: &BearingGeometry,
+    k: usize,
+) {
+    for _ in 0..k {
+        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+    }
+}
+
+#[inline(never)]
+fn measured_window(
+    a: &mut Analyzer,
+    x: &[f32],
+    fs: f64,
+    shaft_hz: f64,
+    b: &BearingGeometry,
+    k: usize,
+) {
+    for _ in 0..k {
+        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+    }
+}
+
+#[inline(never)]
+fn measured_steady(
+    a: &mut Analyzer,
+    x: &[f32],
+    fs: f64,
+    shaft_hz: f64,
+    b: &BearingGeometry,
+    kurtogram: &Kurtogram,
+    k: usize,
+) {
+    for _ in 0..k {
+        black_box(steady_window(a, black_box(x), fs, shaft_hz, b, kurtogram));
+    }
+}
+
+#[inline(never)]
+fn measured_bare_ffts(fft: &mut FftEngine, log: &[Transform], k: usize) {
+    let (mut real, mut spec) = (Vec::new(), Vec::new());
+    for _ in 0..k {
+        replay(fft, black_box(log), &mut real, &mut spec);
+    }
+}
+
+/// The cases run `k` times each, without criterion (for callgrind).
+fn repeat(k: usize) {
+    let (x, fs, shaft_hz, name) = record();
+    let cat = Catalogue::builtin();
+    let bearing = cat.get("cwru-6205").unwrap().clone();
+    let mut a = Analyzer::new(Settings::default());
+    a.analyze(&x, fs, shaft_hz, &bearing);
+    measured_record(&mut a, &x, fs, shaft_hz, &bearing, k);
+    let w = &x[..65_536];
+    eprintln!("one 65536-sample window of {name}:");
+    let log = transforms_of(&mut a, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    measured_window(&mut a, w, fs, shaft_hz, &bearing, k);
+    let mut fft = FftEngine::new();
+    measured_bare_ffts(&mut fft, &log, 1);
+    measured_bare_ffts(&mut fft, &log, k);
+    let (dx, dfs, dshaft) = daemon_window(&bearing);
+    let kg = a.analyze(&dx, dfs, dshaft, &bearing).kurtogram.unwrap();
+    eprintln!("daemon window:");
+    transforms_of(&mut a, |a| {
+        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&kg))
+    });
+    measured_steady(&mut a, &dx, dfs, dshaft, &bearing, &kg, k);
 }
 
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+fn main() {
+    if let Some(k) = std::env::var("ROTORWATCH_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        repeat(k);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -14,15 +14,19 @@
 //! - [`signatures`]: the fault-signature library built from `sim`, its file format, and
 //!   matching a report against it.
 //! - [`config`]: the daemon's TOML schema, defaults and validation.
+//! - [`alarms::rules`]: the alarm rules and their state machine.
 //!
 //! Edge (I/O):
 //! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers.
 //! - [`monitor`]: per-stream ingest, window scheduling and the analysis pool.
 //! - [`metrics`]: the Prometheus registry.
 //! - [`http`]: the axum API and the spectrum viewer.
+//! - [`alarms`] (`store`, `notify`, `engine`): SQLite history and outbox, webhooks and
+//!   Alertmanager, the engine thread.
 //! - [`runtime`]: wiring, the demo publisher, signals and shutdown.
 //! - [`cli`]: the subcommands of the binary.
 
+pub mod alarms;
 pub mod bearing;
 pub mod cli;
 pub mod config;

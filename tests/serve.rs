@@ -123,6 +123,11 @@ impl Daemon {
     fn start(config: &str) -> Daemon {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("rotorwatch.toml");
+        // Each daemon keeps its state (the alarm database) in its own directory.
+        let config = format!(
+            "data_dir = \"{}\"\n{config}",
+            dir.path().join("data").display()
+        );
         std::fs::write(&path, config).unwrap();
         let port = free_port();
         let child = Command::new(BIN)

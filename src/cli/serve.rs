@@ -36,6 +36,10 @@ pub struct ServeArgs {
     /// Listen on this address instead of the config's (e.g. 127.0.0.1:9090).
     #[arg(long, value_name = "ADDR")]
     pub bind: Option<String>,
+    /// Keep the state (alarm database) here instead of the config's data_dir (the demo's
+    /// default is ./rotorwatch-data).
+    #[arg(long = "data-dir", value_name = "DIR")]
+    pub data_dir: Option<PathBuf>,
     /// Demo: seconds before channel demo-ball's bearing has a ball defect.
     #[arg(
         long = "fault-after",
@@ -146,6 +150,9 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
     };
     if let Some(b) = &a.bind {
         config.http.bind = b.clone();
+    }
+    if let Some(d) = &a.data_dir {
+        config.data_dir = d.clone();
     }
     let problems = config.validate(&Catalogue::builtin());
     if !problems.is_empty() {

@@ -29,6 +29,7 @@
 //! speed = { source = "tachometer", fallback_rpm = 1797 }
 //! ```
 
+use crate::alarms::rules::RuleSpec;
 use crate::bearing::Catalogue;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -53,6 +54,122 @@ pub struct ServeConfig {
     /// The sensors, each a channel of a stream.
     #[serde(default)]
     pub channels: Vec<ChannelConfig>,
+    /// Alarm rules, history and notifications.
+    #[serde(default)]
+    pub alarms: AlarmsConfig,
+}
+
+/// Alarms: rules, the database, the sinks and the API tokens.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AlarmsConfig {
+    /// The SQLite file, relative to `data_dir` unless absolute (default alarms.sqlite).
+    #[serde(default = "default_database")]
+    pub database: PathBuf,
+    /// The rules (default: verdict, ISO 20816-3 group 2 rigid, sensor faults).
+    #[serde(default)]
+    pub rules: Vec<RuleSpec>,
+    /// Webhook sinks.
+    #[serde(default)]
+    pub webhooks: Vec<WebhookConfig>,
+    /// The Alertmanager sink.
+    #[serde(default)]
+    pub alertmanager: Option<AlertmanagerConfig>,
+    /// Bearer tokens of the mutating endpoints.
+    #[serde(default)]
+    pub tokens: Vec<TokenConfig>,
+}
+
+fn default_database() -> PathBuf {
+    PathBuf::from("alarms.sqlite")
+}
+
+impl Default for AlarmsConfig {
+    fn default() -> Self {
+        AlarmsConfig {
+            database: default_database(),
+            rules: Vec::new(),
+            webhooks: Vec::new(),
+            alertmanager: None,
+            tokens: Vec::new(),
+        }
+    }
+}
+
+impl AlarmsConfig {
+    /// The rules in force: the configured ones, or the defaults.
+    pub fn rules(&self) -> Vec<RuleSpec> {
+        if self.rules.is_empty() {
+            RuleSpec::defaults()
+        } else {
+            self.rules.clone()
+        }
+    }
+}
+
+/// A webhook sink.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WebhookConfig {
+    /// Name (a metric label).
+    pub name: String,
+    /// URL to POST to.
+    pub url: String,
+    /// Signing secret (`whsec_<base64>` or any string).
+    #[serde(default)]
+    pub secret: Option<String>,
+    /// Environment variable holding the secret instead.
+    #[serde(default)]
+    pub secret_env: Option<String>,
+    /// Per-attempt timeout, ms (default 5000).
+    #[serde(default = "default_timeout_ms")]
+    pub timeout_ms: u64,
+    /// Retry for this long before a notification is a dead letter, s (default 86400).
+    #[serde(default = "default_max_age_s")]
+    pub max_age_s: u64,
+}
+
+/// The Alertmanager sink.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AlertmanagerConfig {
+    /// Base URL, e.g. http://127.0.0.1:9093.
+    pub url: String,
+    /// Re-send active alarms this often, s (default 30).
+    #[serde(default = "default_resend_s")]
+    pub resend_s: u64,
+    /// Per-attempt timeout, ms (default 5000).
+    #[serde(default = "default_timeout_ms")]
+    pub timeout_ms: u64,
+    /// Retry a transition for this long, s (default 86400).
+    #[serde(default = "default_max_age_s")]
+    pub max_age_s: u64,
+}
+
+fn default_timeout_ms() -> u64 {
+    5_000
+}
+fn default_max_age_s() -> u64 {
+    86_400
+}
+fn default_resend_s() -> u64 {
+    30
+}
+
+/// An API token.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TokenConfig {
+    /// Who (stored with each acknowledgement).
+    pub name: String,
+    /// The token.
+    #[serde(default)]
+    pub token: Option<String>,
+    /// Environment variable holding the token instead.
+    #[serde(default)]
+    pub token_env: Option<String>,
+    /// What it may do: `ack`, `baseline`.
+    pub rights: Vec<String>,
 }
 
 fn default_data_dir() -> PathBuf {
@@ -353,6 +470,7 @@ impl ServeConfig {
                 stale_after_ms: default_stale_ms(),
             }],
             channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
+            alarms: AlarmsConfig::default(),
         }
     }
 
@@ -588,6 +706,102 @@ impl ServeConfig {
             }
             if let Some(b) = c.band_hz {
                 check_band(&mut bad, &p("band_hz"), b);
+            }
+        }
+        let al = &self.alarms;
+        if al.database.as_os_str().is_empty() {
+            bad("alarms.database".into(), "must not be empty".into());
+        }
+        for (i, r) in al.rules.iter().enumerate() {
+            for (path, message) in r.validate(&format!("alarms.rules[{i}]")) {
+                bad(path, message);
+            }
+            if al.rules[..i].iter().any(|o| o.name == r.name) {
+                bad(
+                    format!("alarms.rules[{i}].name"),
+                    format!("{:?} is used by an earlier rule", r.name),
+                );
+            }
+            for (k, ch) in r.channels.iter().enumerate() {
+                if !self.channels.iter().any(|c| &c.id == ch) {
+                    bad(
+                        format!("alarms.rules[{i}].channels[{k}]"),
+                        format!("no channel {ch:?}"),
+                    );
+                }
+            }
+        }
+        let url_ok = |u: &str| u.starts_with("http://") || u.starts_with("https://");
+        for (i, w) in al.webhooks.iter().enumerate() {
+            let p = |k: &str| format!("alarms.webhooks[{i}].{k}");
+            if w.name.is_empty() || bad_name_char(&w.name).is_some() || w.name == "alertmanager" {
+                bad(
+                    p("name"),
+                    format!(
+                        "{:?}; use letters, digits, '_', '-' or '.' (not \"alertmanager\")",
+                        w.name
+                    ),
+                );
+            }
+            if al.webhooks[..i].iter().any(|o| o.name == w.name) {
+                bad(
+                    p("name"),
+                    format!("{:?} is used by an earlier webhook", w.name),
+                );
+            }
+            if !url_ok(&w.url) {
+                bad(
+                    p("url"),
+                    format!("{:?}; must be an http:// or https:// URL", w.url),
+                );
+            }
+            if w.secret.is_none() == w.secret_env.is_none() {
+                bad(
+                    p("secret"),
+                    "give exactly one of secret and secret_env".into(),
+                );
+            }
+            if w.timeout_ms == 0 || w.max_age_s == 0 {
+                bad(
+                    p("timeout_ms"),
+                    "timeout_ms and max_age_s must be positive".into(),
+                );
+            }
+        }
+        if let Some(am) = &al.alertmanager {
+            if !url_ok(&am.url) {
+                bad(
+                    "alarms.alertmanager.url".into(),
+                    format!("{:?}; must be an http:// or https:// URL", am.url),
+                );
+            }
+            if am.resend_s == 0 || am.timeout_ms == 0 || am.max_age_s == 0 {
+                bad(
+                    "alarms.alertmanager.resend_s".into(),
+                    "resend_s, timeout_ms and max_age_s must be positive".into(),
+                );
+            }
+        }
+        for (i, t) in al.tokens.iter().enumerate() {
+            let p = |k: &str| format!("alarms.tokens[{i}].{k}");
+            if t.name.is_empty() {
+                bad(p("name"), "must not be empty".into());
+            }
+            if t.token.is_none() == t.token_env.is_none() {
+                bad(p("token"), "give exactly one of token and token_env".into());
+            }
+            if let Some(tok) = &t.token
+                && tok.len() < 16
+            {
+                bad(
+                    p("token"),
+                    "shorter than 16 characters: too easy to guess".into(),
+                );
+            }
+            for r in &t.rights {
+                if !matches!(r.as_str(), "ack" | "baseline") {
+                    bad(p("rights"), format!("{r:?}; use ack or baseline"));
+                }
             }
         }
         out

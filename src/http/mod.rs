@@ -5,14 +5,23 @@
 //! that fits: 404 for an unknown channel or path, 400 for a bad query parameter, 404
 //! `no_data` for a channel that has no analysed window yet.
 
+use crate::alarms::engine::{AlarmShared, Request};
+use crate::alarms::notify::{now_ms, parse_rfc3339};
+use crate::alarms::rules::Level;
+use crate::alarms::store::{HistoryFilter, Store};
 use crate::bearing::Family;
 use crate::metrics::Metrics;
 use crate::monitor::report::family_id;
 use crate::monitor::{Channel, Monitor};
+use axum::body::Bytes;
+use axum::extract::DefaultBodyLimit;
+use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
+use axum::http::HeaderMap;
 use axum::http::{StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
+use axum::routing::post;
 use axum::{Json, Router};
 use serde_json::{Value, json};
 use std::collections::HashMap;
@@ -26,7 +35,32 @@ pub struct AppState {
     pub monitor: Arc<Monitor>,
     /// The metrics registry.
     pub metrics: Arc<Metrics>,
+    /// The alarm side.
+    pub alarms: AlarmApi,
 }
+
+/// What the alarm endpoints need.
+pub struct AlarmApi {
+    /// Requests to the engine.
+    pub requests: std::sync::mpsc::SyncSender<Request>,
+    /// The engine's shared state.
+    pub shared: Arc<AlarmShared>,
+    /// A connection of the API's own.
+    pub store: std::sync::Mutex<Store>,
+    /// Bearer tokens: (who, token, rights).
+    pub tokens: Vec<(String, String, Vec<String>)>,
+}
+
+impl std::fmt::Debug for AlarmApi {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AlarmApi")
+            .field("tokens", &self.tokens.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Largest request body accepted, bytes.
+pub const MAX_BODY: usize = 16 * 1024;
 
 /// A JSON error with its status.
 #[derive(Debug)]
@@ -79,6 +113,12 @@ pub fn router(state: Shared) -> Router {
         .route("/api/v1/channels/{id}/spectrum", get(spectrum))
         .route("/api/v1/streams", get(streams))
         .route("/api/v1/openapi.json", get(openapi))
+        .route("/api/v1/alarms", get(alarms))
+        .route("/api/v1/alarms/history", get(history))
+        .route("/api/v1/alarms/{id}/ack", post(ack))
+        .route("/api/v1/channels/{id}/baseline/reset", post(baseline_reset))
+        .route("/api/v1/notifications", get(notifications))
+        .layer(DefaultBodyLimit::max(MAX_BODY))
         .fallback(not_found)
         .with_state(state)
 }
@@ -132,6 +172,21 @@ async fn readyz(State(s): State<Shared>) -> Response {
 
 async fn metrics(State(s): State<Shared>) -> Response {
     s.metrics.refresh(&s.monitor);
+    let depth = s
+        .alarms
+        .store
+        .lock()
+        .map_err(|_| ())
+        .and_then(|st| st.outbox_depth().map_err(|_| ()));
+    if let Ok((pending, dead, oldest)) = depth {
+        let age = oldest.map_or(0.0, |t| (now_ms() - t).max(0) as f64 / 1e3);
+        s.metrics.set_outbox(
+            pending,
+            dead,
+            age,
+            s.alarms.shared.dropped.load(Ordering::Relaxed),
+        );
+    }
     (
         [(
             header::CONTENT_TYPE,
@@ -320,4 +375,263 @@ async fn openapi() -> Response {
         include_str!("openapi.json"),
     )
         .into_response()
+}
+
+fn bad_param(message: String) -> ApiError {
+    ApiError::new(StatusCode::BAD_REQUEST, "bad_parameter", message)
+}
+
+fn check_params(q: &HashMap<String, String>, allowed: &[&str]) -> Result<(), ApiError> {
+    match q.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(k) => Err(bad_param(format!(
+            "unknown query parameter {k:?}; use {}",
+            allowed.join(", ")
+        ))),
+        None => Ok(()),
+    }
+}
+
+async fn alarms(
+    State(s): State<Shared>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Json<Value>, ApiError> {
+    check_params(&q, &["all"])?;
+    let all = match q.get("all").map(String::as_str) {
+        None | Some("false") => false,
+        Some("true") => true,
+        Some(v) => return Err(bad_param(format!("all={v:?}; use true or false"))),
+    };
+    let list: Vec<Value> = s
+        .alarms
+        .shared
+        .alarms
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .iter()
+        .filter(|a| all || a.level != Level::Ok)
+        .map(|a| json!(a))
+        .collect();
+    Ok(Json(json!({ "alarms": list })))
+}
+
+/// A time parameter: Unix milliseconds or RFC 3339 UTC.
+fn time_param(name: &str, v: &str) -> Result<i64, ApiError> {
+    v.parse::<i64>()
+        .ok()
+        .or_else(|| parse_rfc3339(v))
+        .ok_or_else(|| {
+            bad_param(format!(
+                "{name}={v:?}; use Unix milliseconds or RFC 3339 UTC such as 2026-12-12T10:00:00Z"
+            ))
+        })
+}
+
+async fn history(
+    State(s): State<Shared>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Json<Value>, ApiError> {
+    check_params(&q, &["channel", "level", "since", "until", "limit"])?;
+    let mut f = HistoryFilter {
+        limit: 100,
+        ..Default::default()
+    };
+    if let Some(c) = q.get("channel") {
+        if s.monitor.channel(c).is_none() {
+            return Err(ApiError::unknown_channel(c));
+        }
+        f.channel = Some(c.clone());
+    }
+    if let Some(l) = q.get("level") {
+        let level = Level::parse(l).ok_or_else(|| {
+            bad_param(format!(
+                "level={l:?}; use ok, alert, danger or sensor_fault"
+            ))
+        })?;
+        f.level = Some(level.name().to_string());
+    }
+    if let Some(v) = q.get("since") {
+        f.since_ms = Some(time_param("since", v)?);
+    }
+    if let Some(v) = q.get("until") {
+        f.until_ms = Some(time_param("until", v)?);
+    }
+    if let Some(v) = q.get("limit") {
+        f.limit = match v.parse::<usize>() {
+            Ok(n) if (1..=10_000).contains(&n) => n,
+            _ => return Err(bad_param(format!("limit={v:?}; use 1 to 10000"))),
+        };
+    }
+    let rows = s
+        .alarms
+        .store
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .history(&f)
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))?;
+    Ok(Json(json!({ "transitions": rows })))
+}
+
+/// The caller's name when its bearer token grants `right`.
+fn authorize(s: &AppState, headers: &HeaderMap, right: &str) -> Result<String, Response> {
+    let unauthorized = |m: &str| {
+        let mut r = ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", m).into_response();
+        r.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            axum::http::HeaderValue::from_static("Bearer"),
+        );
+        r
+    };
+    let Some(value) = headers.get(header::AUTHORIZATION) else {
+        return Err(unauthorized(
+            "this endpoint needs an Authorization: Bearer <token> header",
+        ));
+    };
+    let Some(token) = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")) else {
+        return Err(unauthorized(
+            "the Authorization header must be Bearer <token>",
+        ));
+    };
+    // Compare every token in full, so the time taken says nothing about a near miss.
+    let found = s.alarms.tokens.iter().fold(None, |hit, (who, t, rights)| {
+        let same = t.len() == token.len()
+            && t.bytes()
+                .zip(token.bytes())
+                .fold(0u8, |a, (x, y)| a | (x ^ y))
+                == 0;
+        if same { Some((who, rights)) } else { hit }
+    });
+    match found {
+        None => Err(unauthorized("unknown token")),
+        Some((who, rights)) if rights.iter().any(|r| r == right) => Ok(who.clone()),
+        Some((who, _)) => Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!("token {who:?} lacks the right {right:?}"),
+        )
+        .into_response()),
+    }
+}
+
+/// An optional JSON object body.
+fn json_body(body: Result<Bytes, BytesRejection>) -> Result<Option<Value>, ApiError> {
+    let bytes = body.map_err(|e| {
+        let status = e.status();
+        if status == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                status,
+                "body_too_large",
+                format!("the body exceeds {MAX_BODY} bytes"),
+            )
+        } else {
+            ApiError::new(status, "bad_body", e.body_text())
+        }
+    })?;
+    if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+        return Ok(None);
+    }
+    match serde_json::from_slice::<Value>(&bytes) {
+        Ok(v @ Value::Object(_)) => Ok(Some(v)),
+        Ok(_) => Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "bad_body",
+            "the body must be a JSON object",
+        )),
+        Err(e) => Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "bad_body",
+            format!("malformed JSON: {e}"),
+        )),
+    }
+}
+
+fn engine_busy() -> ApiError {
+    ApiError::new(
+        StatusCode::SERVICE_UNAVAILABLE,
+        "busy",
+        "the alarm engine is busy; try again",
+    )
+}
+
+async fn ack(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let who = match authorize(&s, &headers, "ack") {
+        Ok(w) => w,
+        Err(r) => return r,
+    };
+    let run = async {
+        let id: i64 = id.parse().map_err(|_| {
+            bad_param(format!(
+                "alarm id {id:?} is not a number; GET /api/v1/alarms lists them"
+            ))
+        })?;
+        json_body(body)?;
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        s.alarms
+            .requests
+            .try_send(Request::Ack(id, who, tx))
+            .map_err(|_| engine_busy())?;
+        match rx.await.map_err(|_| engine_busy())? {
+            Ok(Some(a)) => Ok(Json(json!({ "alarm": a }))),
+            Ok(None) => Err(ApiError::new(
+                StatusCode::NOT_FOUND,
+                "unknown_alarm",
+                format!("no alarm {id}; GET /api/v1/alarms?all=true lists them"),
+            )),
+            Err(e) => Err(ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e)),
+        }
+    };
+    match run.await {
+        Ok(j) => j.into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+async fn baseline_reset(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let who = match authorize(&s, &headers, "baseline") {
+        Ok(w) => w,
+        Err(r) => return r,
+    };
+    let run = async {
+        let ci = s
+            .monitor
+            .channels
+            .iter()
+            .position(|c| c.id == id)
+            .ok_or_else(|| ApiError::unknown_channel(&id))?;
+        json_body(body)?;
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        s.alarms
+            .requests
+            .try_send(Request::ResetBaseline(ci, who, tx))
+            .map_err(|_| engine_busy())?;
+        match rx.await.map_err(|_| engine_busy())? {
+            Ok(n) => Ok(Json(json!({ "channel": id, "baseline_rules_reset": n }))),
+            Err(e) => Err(ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e)),
+        }
+    };
+    match run.await {
+        Ok(j) => j.into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+async fn notifications(State(s): State<Shared>) -> Result<Json<Value>, ApiError> {
+    let st = s.alarms.store.lock().unwrap_or_else(|p| p.into_inner());
+    let (pending, dead, delivered) = st
+        .notifications(100)
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))?;
+    Ok(Json(json!({
+        "pending": pending,
+        "dead_letters": dead,
+        "delivered": delivered,
+    })))
 }

@@ -60,6 +60,13 @@ pub struct Metrics {
     stale_events: IntCounterVec,
     receive_errors: IntCounterVec,
     queued: prometheus::IntGauge,
+    alarm_level: IntGaugeVec,
+    alarm_transitions: IntCounterVec,
+    deliveries: IntCounterVec,
+    outbox_pending: prometheus::IntGauge,
+    outbox_dead: prometheus::IntGauge,
+    outbox_oldest: prometheus::Gauge,
+    alarm_dropped: IntCounter,
 }
 
 fn gauge(r: &Registry, name: &str, help: &str, labels: &[&str]) -> GaugeVec {
@@ -265,6 +272,64 @@ impl Metrics {
                     .expect("a unique metric name");
                 g
             },
+            alarm_level: int_gauge(
+                &r,
+                "rotorwatch_alarm_level",
+                "Alarm level per channel and rule: 0 ok, 1 alert, 2 danger, 3 sensor fault.",
+                &["channel", "machine", "bearing", "rule"],
+            ),
+            alarm_transitions: counter(
+                &r,
+                "rotorwatch_alarm_transitions_total",
+                "Alarm transitions, by the level reached.",
+                &["channel", "machine", "bearing", "rule", "to"],
+            ),
+            deliveries: counter(
+                &r,
+                "rotorwatch_notification_deliveries_total",
+                "Notification attempts by sink and outcome (delivered, retry, dead_letter, gone, resent, resend_failed).",
+                &["sink", "outcome"],
+            ),
+            outbox_pending: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_outbox_pending",
+                    "Notifications not yet delivered.",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            outbox_dead: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_outbox_dead_letters",
+                    "Notifications given up (dead letters).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            outbox_oldest: {
+                let g = prometheus::Gauge::new(
+                    "rotorwatch_outbox_oldest_undelivered_age_seconds",
+                    "Age of the oldest undelivered notification (0 when none).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            alarm_dropped: {
+                let c = IntCounter::new(
+                    "rotorwatch_alarm_reports_dropped_total",
+                    "Reports the alarm engine could not take (its queue was full).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(c.clone()))
+                    .expect("a unique metric name");
+                c
+            },
             registry: r,
         };
         let info = IntGaugeVec::new(
@@ -354,6 +419,35 @@ impl Metrics {
         self.queued.set(mon.queued() as i64);
     }
 
+    /// An alarm's level (and, on a transition, its count).
+    pub fn on_alarm(&self, v: &crate::alarms::engine::AlarmView, transition: bool) {
+        let l = [
+            v.channel.as_str(),
+            v.machine.as_str(),
+            v.bearing.as_str(),
+            v.rule.as_str(),
+        ];
+        self.alarm_level.with_label_values(&l).set(v.level.value());
+        if transition {
+            self.alarm_transitions
+                .with_label_values(&[l[0], l[1], l[2], l[3], v.level.name()])
+                .inc();
+        }
+    }
+
+    /// One notification outcome.
+    pub fn on_delivery(&self, sink: &str, outcome: &str) {
+        self.deliveries.with_label_values(&[sink, outcome]).inc();
+    }
+
+    /// The outbox figures and the engine's drop count, read at scrape time.
+    pub fn set_outbox(&self, pending: i64, dead: i64, oldest_age_s: f64, dropped: u64) {
+        self.outbox_pending.set(pending);
+        self.outbox_dead.set(dead);
+        self.outbox_oldest.set(oldest_age_s);
+        sync(&self.alarm_dropped, dropped);
+    }
+
     /// The registry in the Prometheus text format.
     pub fn encode(&self) -> String {
         let mut buf = Vec::new();
@@ -370,7 +464,7 @@ impl Default for Metrics {
 }
 
 impl ReportSink for Metrics {
-    fn report(&self, c: &Channel, latest: &Latest) {
+    fn report(&self, c: &Channel, latest: &std::sync::Arc<Latest>) {
         let r = &latest.report;
         let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
         self.accel_rms.with_label_values(&l).set(r.stats.rms_mps2);

@@ -133,7 +133,7 @@ pub struct StreamHandle {
 /// Where reports go besides the latest-state store.
 pub trait ReportSink: Send + Sync {
     /// Called on an analysis thread after each window; must not block.
-    fn report(&self, channel: &Channel, latest: &Latest);
+    fn report(&self, channel: &Channel, latest: &Arc<Latest>);
 }
 
 /// No sink.
@@ -141,7 +141,7 @@ pub trait ReportSink: Send + Sync {
 pub struct NoSink;
 
 impl ReportSink for NoSink {
-    fn report(&self, _: &Channel, _: &Latest) {}
+    fn report(&self, _: &Channel, _: &Arc<Latest>) {}
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -9,8 +9,12 @@
 
 pub mod demo;
 
+use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
+use crate::alarms::notify::{AlertmanagerSink, Notifier, WebhookSink, secret_key};
+use crate::alarms::store::Store;
 use crate::bearing::Catalogue;
 use crate::config::ServeConfig;
+use crate::http::AlarmApi;
 use crate::http::{AppState, router};
 use crate::ingest::stream::IngestStats;
 use crate::metrics::Metrics;
@@ -54,16 +58,20 @@ pub struct ServeOptions {
     pub shutdown_deadline: Duration,
 }
 
-/// Logs verdict changes.
+/// Metrics, the alarm engine, and a log line per verdict change.
 struct VerdictLog {
     metrics: Arc<Metrics>,
+    engine: std::sync::OnceLock<EngineSink>,
     last: Vec<std::sync::Mutex<Option<crate::diagnosis::FaultClass>>>,
     index: std::collections::HashMap<String, usize>,
 }
 
 impl ReportSink for VerdictLog {
-    fn report(&self, c: &Channel, latest: &Latest) {
+    fn report(&self, c: &Channel, latest: &Arc<Latest>) {
         self.metrics.report(c, latest);
+        if let Some(e) = self.engine.get() {
+            e.report(c, latest);
+        }
         let Some(&i) = self.index.get(&c.id) else {
             return;
         };
@@ -140,9 +148,65 @@ async fn shutdown_signal() -> &'static str {
 pub fn serve(opts: ServeOptions) -> Result<()> {
     let cfg = &opts.config;
     let catalogue = Catalogue::builtin();
+    let env = |name: &str, what: &str| {
+        std::env::var(name).with_context(|| {
+            format!("{what} names the environment variable {name}, which is not set")
+        })
+    };
+    let mut tokens = Vec::new();
+    for t in &cfg.alarms.tokens {
+        let token = match (&t.token, &t.token_env) {
+            (Some(v), _) => v.clone(),
+            (None, Some(var)) => env(var, &format!("token {:?}", t.name))?,
+            (None, None) => continue,
+        };
+        tokens.push((t.name.clone(), token, t.rights.clone()));
+    }
+    if let Ok(t) = std::env::var("ROTORWATCH_API_TOKEN")
+        && !t.is_empty()
+    {
+        tokens.push((
+            "ROTORWATCH_API_TOKEN".into(),
+            t,
+            vec!["ack".into(), "baseline".into()],
+        ));
+    }
+    let mut webhooks = Vec::new();
+    for w in &cfg.alarms.webhooks {
+        let secret = match (&w.secret, &w.secret_env) {
+            (Some(v), _) => v.clone(),
+            (None, Some(var)) => env(var, &format!("webhook {:?}", w.name))?,
+            (None, None) => String::new(),
+        };
+        webhooks.push(WebhookSink {
+            name: w.name.clone(),
+            url: w.url.clone(),
+            key: secret_key(&secret),
+            timeout: Duration::from_millis(w.timeout_ms),
+            max_age: Duration::from_secs(w.max_age_s),
+        });
+    }
+    let alertmanager = cfg.alarms.alertmanager.as_ref().map(|a| AlertmanagerSink {
+        url: a.url.clone(),
+        resend: Duration::from_secs(a.resend_s),
+        timeout: Duration::from_millis(a.timeout_ms),
+        max_age: Duration::from_secs(a.max_age_s),
+    });
+    let db = if cfg.alarms.database.is_absolute() {
+        cfg.alarms.database.clone()
+    } else {
+        cfg.data_dir.join(&cfg.alarms.database)
+    };
+    let open = || {
+        Store::open(&db).context("opening the alarm database (set data_dir or [alarms] database)")
+    };
+    let (engine_store, notifier_store, api_store) = (open()?, open()?, open()?);
+    info!(database = %db.display(), webhooks = webhooks.len(), alertmanager = alertmanager.is_some(), "alarm store open");
+
     let metrics = Arc::new(Metrics::new());
     let sink = Arc::new(VerdictLog {
         metrics: metrics.clone(),
+        engine: std::sync::OnceLock::new(),
         last: cfg.channels.iter().map(|_| Default::default()).collect(),
         index: cfg
             .channels
@@ -151,8 +215,27 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             .map(|(i, c)| (c.id.clone(), i))
             .collect(),
     });
-    let monitor = Monitor::start(cfg, &catalogue, sink).context("starting the monitor")?;
+    let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
     metrics.register_monitor(&monitor);
+    let wake = Arc::new(tokio::sync::Notify::new());
+    let engine = {
+        let m = metrics.clone();
+        AlarmEngine::start(
+            engine_store,
+            cfg.alarms.rules(),
+            monitor.channels.clone(),
+            monitor.streams.clone(),
+            Outlets {
+                sinks: webhooks.iter().map(|w| w.name.clone()).collect(),
+                alertmanager_lease: alertmanager.as_ref().map(|a| 4 * a.resend),
+                wake: wake.clone(),
+            },
+            Arc::new(move |v, t| m.on_alarm(v, t)),
+        )
+        .context("starting the alarm engine")?
+    };
+    let _ = sink.engine.set(engine.sink());
+    drop(sink);
     info!(
         streams = monitor.streams.len(),
         channels = monitor.channels.len(),
@@ -163,6 +246,16 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     let demo = match &opts.demo {
         Some(d) => Some(demo::start(d.clone()).context("starting the demo publisher")?),
         None => None,
+    };
+    let notifier = {
+        let m = metrics.clone();
+        Notifier::new(
+            notifier_store,
+            webhooks,
+            alertmanager,
+            labels(&monitor.channels),
+            Arc::new(move |sink, outcome| m.on_delivery(sink, outcome)),
+        )
     };
     let monitor = Arc::new(monitor);
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -175,12 +268,20 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     let state = Arc::new(AppState {
         monitor: monitor.clone(),
         metrics: metrics.clone(),
+        alarms: AlarmApi {
+            requests: engine.sender(),
+            shared: engine.shared.clone(),
+            store: std::sync::Mutex::new(api_store),
+            tokens,
+        },
     });
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let served: Result<()> = rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(&bind).await.with_context(|| {
             format!("cannot listen on {bind}; is another daemon running? Choose another address with --bind or [http] bind")
         })?;
         info!(address = %bind, "HTTP listening");
+        let notifier = tokio::spawn(notifier.run(wake, stop_rx));
         let watcher = {
             let monitor = monitor.clone();
             tokio::spawn(async move {
@@ -201,9 +302,12 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             .await
             .context("serving HTTP");
         watcher.abort();
+        let _ = stop_tx.send(true);
+        let _ = notifier.await;
         result
     });
-    // The runtime (and the router's state) goes first, then the publisher, then the pool.
+    // The runtime (and the router's state) goes first, then the publisher, then the pool,
+    // then the alarm engine once the pool's last reports are in.
     rt.shutdown_timeout(Duration::from_secs(2));
     if let Some(d) = demo {
         d.stop();
@@ -216,6 +320,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
         }
     };
     let summary = monitor.shutdown(opts.shutdown_deadline);
+    engine.stop();
     info!(
         windows = summary.windows,
         abandoned = summary.abandoned,

@@ -1,0 +1,585 @@
+//! The alarm engine thread: takes each window's report from the analysis threads (through
+//! a bounded queue: when it is full the report is dropped and counted, the analysis never
+//! waits), runs every rule of the channel, commits the transitions with their evidence and
+//! outbox rows to SQLite, wakes the notifier, and keeps the current alarm states for the
+//! API and the metrics. It also ticks once a second so that a stale stream raises its
+//! sensor fault though no window comes.
+//!
+//! At start it restores every alarm's level and acknowledgement from the database.
+
+use super::notify::{ALERTMANAGER, ChannelLabels, am_alert, now_ms};
+use super::rules::{AlarmState, FAMILIES, Level, Observation, Rule, RuleKind, RuleSpec};
+use super::store::{NewTransition, Store, StoreError};
+use crate::monitor::report::SPECTRUM_POINTS;
+use crate::monitor::{Channel, Latest, ReportSink, StreamHandle};
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use tracing::{info, warn};
+
+/// Reports waiting for the engine before new ones are dropped.
+pub const QUEUE: usize = 4096;
+
+/// One alarm as the API shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct AlarmView {
+    /// Alarm id (for `POST /api/v1/alarms/{id}/ack`).
+    pub id: i64,
+    /// Channel.
+    pub channel: String,
+    /// Machine.
+    pub machine: String,
+    /// Bearing.
+    pub bearing: String,
+    /// Rule.
+    pub rule: String,
+    /// Level.
+    pub level: Level,
+    /// Acknowledged since it rose.
+    pub acked: bool,
+    /// Latched rule.
+    pub latch: bool,
+    /// Since, ms since the epoch.
+    pub since_ms: i64,
+    /// The last transition's message.
+    pub message: String,
+}
+
+/// What the engine shares with the HTTP side and the metrics.
+#[derive(Debug, Default)]
+pub struct AlarmShared {
+    /// Every alarm.
+    pub alarms: Mutex<Vec<AlarmView>>,
+    /// Reports dropped because the queue was full.
+    pub dropped: AtomicU64,
+    /// Transitions committed.
+    pub transitions: AtomicU64,
+    /// Commits that failed (the transitions are retried with the next report).
+    pub store_errors: AtomicU64,
+}
+
+/// A request to the engine.
+#[derive(Debug)]
+pub enum Request {
+    /// A window's report.
+    Report(usize, Arc<Latest>),
+    /// Acknowledge alarm `id` as `who`; the reply is the alarm, or `None` if unknown.
+    Ack(
+        i64,
+        String,
+        tokio::sync::oneshot::Sender<Result<Option<AlarmView>, String>>,
+    ),
+    /// Restart the baselines of a channel (by index) as `who`.
+    ResetBaseline(
+        usize,
+        String,
+        tokio::sync::oneshot::Sender<Result<usize, String>>,
+    ),
+}
+
+/// Called with an alarm's view when it is restored (`false`) and on each transition
+/// (`true`).
+pub type TransitionHook = Arc<dyn Fn(&AlarmView, bool) + Send + Sync>;
+
+/// The running engine.
+pub struct AlarmEngine {
+    tx: SyncSender<Request>,
+    /// Shared state.
+    pub shared: Arc<AlarmShared>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for AlarmEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AlarmEngine").finish_non_exhaustive()
+    }
+}
+
+/// Where the engine's transitions are delivered: the outbox rows it writes and the
+/// notifier it wakes.
+#[derive(Debug, Clone)]
+pub struct Outlets {
+    /// The webhook sinks by name: one outbox row per sink and transition.
+    pub sinks: Vec<String>,
+    /// With an Alertmanager sink, how long a sent alert lasts before it must be re-sent.
+    pub alertmanager_lease: Option<Duration>,
+    /// Notified after each commit, so that the notifier delivers at once.
+    pub wake: Arc<tokio::sync::Notify>,
+}
+
+impl AlarmEngine {
+    /// Restores the alarms from `store` and starts the thread.
+    ///
+    /// # Errors
+    /// A database failure while restoring.
+    pub fn start(
+        store: Store,
+        specs: Vec<RuleSpec>,
+        channels: Arc<Vec<Arc<Channel>>>,
+        streams: Arc<Vec<StreamHandle>>,
+        outlets: Outlets,
+        hook: TransitionHook,
+    ) -> Result<AlarmEngine, StoreError> {
+        let Outlets {
+            sinks,
+            alertmanager_lease,
+            wake,
+        } = outlets;
+        let now = now_ms();
+        let stored = store.alarms()?;
+        let mut slots = Vec::new();
+        for (ci, c) in channels.iter().enumerate() {
+            for spec in specs.iter().filter(|s| s.applies_to(&c.id)) {
+                let id = store.ensure_alarm(&c.id, &spec.name, now)?;
+                let prior = stored.iter().find(|a| a.id == id);
+                let level = prior
+                    .and_then(|a| Level::parse(&a.level))
+                    .unwrap_or_default();
+                let acked = prior.is_some_and(|a| a.acked);
+                slots.push(Slot {
+                    channel: ci,
+                    rule: Rule::new(spec.clone()),
+                    state: AlarmState::at(level, acked),
+                    view: AlarmView {
+                        id,
+                        channel: c.id.clone(),
+                        machine: c.machine.clone(),
+                        bearing: c.bearing_name.clone(),
+                        rule: spec.name.clone(),
+                        level,
+                        acked,
+                        latch: spec.latch,
+                        since_ms: prior.map_or(now, |a| a.since_ms),
+                        message: if level == Level::Ok {
+                            String::new()
+                        } else {
+                            "restored from the alarm database".into()
+                        },
+                    },
+                });
+            }
+        }
+        let restored = slots.iter().filter(|s| s.state.level != Level::Ok).count();
+        info!(alarms = slots.len(), active = restored, "alarms restored");
+        let shared = Arc::new(AlarmShared::default());
+        *shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
+            slots.iter().map(|s| s.view.clone()).collect();
+        for s in &slots {
+            hook(&s.view, false);
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
+        let mut engine = Engine {
+            store,
+            slots,
+            channels,
+            streams,
+            sinks,
+            lease: alertmanager_lease,
+            wake,
+            hook,
+            shared: shared.clone(),
+            rejected_seen: Vec::new(),
+            pending: Vec::new(),
+            index: HashMap::new(),
+        };
+        engine.index = engine
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.id.clone(), i))
+            .collect();
+        let thread = std::thread::Builder::new()
+            .name("alarms".into())
+            .spawn(move || engine.run(&rx))
+            .map_err(|e| StoreError::Io {
+                path: "the alarm engine thread".into(),
+                source: e,
+            })?;
+        Ok(AlarmEngine {
+            tx,
+            shared,
+            thread: Some(thread),
+        })
+    }
+
+    /// A sender of requests (for the HTTP side).
+    pub fn sender(&self) -> SyncSender<Request> {
+        self.tx.clone()
+    }
+
+    /// The report sink that feeds the engine.
+    pub fn sink(&self) -> EngineSink {
+        EngineSink {
+            tx: self.tx.clone(),
+            shared: self.shared.clone(),
+        }
+    }
+
+    /// Stops the thread after it has handled what is queued.
+    pub fn stop(mut self) {
+        let (tx, thread) = (self.tx.clone(), self.thread.take());
+        drop(tx);
+        drop(self);
+        if let Some(t) = thread {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Feeds reports to the engine without ever blocking.
+#[derive(Clone)]
+pub struct EngineSink {
+    tx: SyncSender<Request>,
+    shared: Arc<AlarmShared>,
+}
+
+impl ReportSink for EngineSink {
+    fn report(&self, c: &Channel, latest: &Arc<Latest>) {
+        let _ = c;
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self
+            .tx
+            .try_send(Request::Report(usize::MAX, latest.clone()))
+        {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+struct Slot {
+    channel: usize,
+    rule: Rule,
+    state: AlarmState,
+    view: AlarmView,
+}
+
+struct Engine {
+    store: Store,
+    slots: Vec<Slot>,
+    channels: Arc<Vec<Arc<Channel>>>,
+    streams: Arc<Vec<StreamHandle>>,
+    sinks: Vec<String>,
+    lease: Option<Duration>,
+    wake: Arc<tokio::sync::Notify>,
+    hook: TransitionHook,
+    shared: Arc<AlarmShared>,
+    /// Per channel, the stream's rejected-frame total at its last observation.
+    rejected_seen: Vec<u64>,
+    /// Transitions not yet committed (a failed commit is retried).
+    pending: Vec<NewTransition>,
+    /// Channel id to index.
+    index: HashMap<String, usize>,
+}
+
+fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
+    use crate::diagnosis::verdict::Strength;
+    match s {
+        None => 0,
+        Some(Strength::Weak) => 1,
+        Some(Strength::Clear) => 2,
+        Some(Strength::Strong) => 3,
+    }
+}
+
+/// The report's evidence kept with a transition: verdict, statistics, band, the
+/// significant lines and the fundamentals, and an excerpt of the envelope spectrum up to
+/// four times the highest defect frequency.
+pub fn evidence(latest: &Latest) -> Value {
+    let r = &latest.report;
+    let lines: Vec<&crate::monitor::report::LineView> = r
+        .lines
+        .iter()
+        .filter(|l| l.significant || (l.kind == "harmonic" && !l.label.contains('x')))
+        .collect();
+    let excerpt = latest.envelope.as_ref().map(|e| {
+        let top = 4.0 * r.defect_frequencies_hz.bpfi_hz.max(r.defect_frequencies_hz.bpfo_hz);
+        let n = e
+            .frequency_hz
+            .iter()
+            .take_while(|f| f64::from(**f) <= top)
+            .count()
+            .min(SPECTRUM_POINTS / 8);
+        json!({"frequency_hz": &e.frequency_hz[..n], "values": &e.values[..n], "band_hz": e.band_hz, "unit": e.unit})
+    });
+    json!({
+        "window_number": r.window_number,
+        "time_unix_ms": r.time_unix_ms,
+        "shaft_rpm": r.shaft_rpm,
+        "verdict": r.verdict,
+        "stats": r.stats,
+        "band": r.band,
+        "lines": lines,
+        "envelope_excerpt": excerpt,
+    })
+}
+
+impl Engine {
+    fn run(&mut self, rx: &Receiver<Request>) {
+        self.rejected_seen = vec![0; self.channels.len()];
+        let mut last_tick = Instant::now();
+        loop {
+            match rx.recv_timeout(Duration::from_millis(250)) {
+                Ok(Request::Report(_, latest)) => self.on_report(&latest),
+                Ok(Request::Ack(id, who, reply)) => {
+                    let _ = reply.send(self.ack(id, &who));
+                }
+                Ok(Request::ResetBaseline(ci, who, reply)) => {
+                    let _ = reply.send(self.reset(ci, &who));
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if last_tick.elapsed() >= Duration::from_secs(1) {
+                last_tick = Instant::now();
+                self.tick();
+            }
+            self.flush();
+        }
+        self.flush();
+    }
+
+    fn observation(&mut self, ci: usize, latest: &Latest) -> Observation {
+        let r = &latest.report;
+        let c = &self.channels[ci];
+        let st = &self.streams[c.stream_index].stats;
+        let rejected: u64 = st.rejected.iter().map(|a| a.load(Ordering::Relaxed)).sum();
+        let bad = rejected.saturating_sub(self.rejected_seen[ci]);
+        self.rejected_seen[ci] = rejected;
+        let mut snr = [0.0; 5];
+        for (i, f) in FAMILIES.iter().enumerate() {
+            snr[i] = r
+                .lines
+                .iter()
+                .find(|l| l.kind == "harmonic" && l.family == Some(f) && !l.label.contains('x'))
+                .map_or(0.0, |l| l.snr_db);
+        }
+        Observation {
+            velocity_rms_mm_s: r.stats.velocity_rms_mm_s,
+            rms_mps2: r.stats.rms_mps2,
+            peak_mps2: r.stats.peak_mps2,
+            crest_factor: r.stats.crest_factor,
+            kurtosis: r.stats.kurtosis,
+            line_snr_db: snr,
+            verdict_class: r.verdict.class.id().to_string(),
+            verdict_strength: strength_rank(r.verdict.strength),
+            no_signal: r.verdict.class == crate::diagnosis::FaultClass::NoSignal,
+            clipped_samples: r.stats.clipped_samples,
+            bad_frames: bad,
+            stale: false,
+        }
+    }
+
+    fn on_report(&mut self, latest: &Latest) {
+        let Some(&ci) = self.index.get(&latest.report.channel) else {
+            return;
+        };
+        let o = self.observation(ci, latest);
+        let ev = evidence(latest);
+        for si in 0..self.slots.len() {
+            if self.slots[si].channel == ci {
+                self.step(si, &o, Some(&ev));
+            }
+        }
+    }
+
+    /// Stale streams: the sensor rules of their channels see a stale observation.
+    fn tick(&mut self) {
+        for si in 0..self.slots.len() {
+            let ci = self.slots[si].channel;
+            let c = &self.channels[ci];
+            let stale = self.streams[c.stream_index]
+                .stats
+                .stale
+                .load(Ordering::Relaxed);
+            let sensor = matches!(self.slots[si].rule.spec.kind, RuleKind::Sensor);
+            if sensor && (stale || self.slots[si].state.level == Level::SensorFault) {
+                // A live stream's reports clear the fault; a stale one keeps it up.
+                if stale {
+                    let o = Observation {
+                        stale: true,
+                        ..Observation::default()
+                    };
+                    self.step(si, &o, None);
+                }
+            }
+        }
+    }
+
+    fn step(&mut self, si: usize, o: &Observation, ev: Option<&Value>) {
+        let slot = &mut self.slots[si];
+        let (raw, value) = slot.rule.raw_level(o, slot.state.level);
+        let Some(tr) = slot.state.step(raw, &slot.rule.spec.timing()) else {
+            return;
+        };
+        let now = now_ms();
+        let message = match &slot.rule.spec.kind {
+            RuleKind::Sensor if tr.to == Level::SensorFault => {
+                format!(
+                    "sensor fault on {}: {}",
+                    slot.view.channel,
+                    Rule::sensor_reason(o)
+                )
+            }
+            RuleKind::Verdict { .. } => format!(
+                "{} on {}: verdict {} (strength {})",
+                tr.to.name(),
+                slot.view.channel,
+                o.verdict_class,
+                ["none", "weak", "clear", "strong"][usize::from(o.verdict_strength.min(3))]
+            ),
+            _ if value.is_finite() => format!(
+                "{} on {}: {} reads {value:.3}",
+                tr.to.name(),
+                slot.view.channel,
+                slot.rule.spec.name
+            ),
+            _ => format!("{} on {}", tr.to.name(), slot.view.channel),
+        };
+        slot.view.level = tr.to;
+        slot.view.acked = slot.state.acked;
+        slot.view.since_ms = now;
+        slot.view.message = message.clone();
+        let labels = ChannelLabels {
+            machine: slot.view.machine.clone(),
+            bearing: slot.view.bearing.clone(),
+        };
+        let body = json!({
+            "type": "alarm.transition",
+            "timestamp": super::notify::rfc3339(now),
+            "data": {
+                "alarm_id": slot.view.id,
+                "channel": slot.view.channel,
+                "machine": slot.view.machine,
+                "bearing": slot.view.bearing,
+                "rule": slot.view.rule,
+                "from": tr.from,
+                "to": tr.to,
+                "value": value.is_finite().then_some(value),
+                "message": message,
+                "time_ms": now,
+                "evidence": ev,
+            }
+        });
+        let mut outbox: Vec<(String, Value)> = self
+            .sinks
+            .iter()
+            .map(|s| (s.clone(), body.clone()))
+            .collect();
+        if let Some(lease) = self.lease {
+            let mut alerts = Vec::new();
+            if tr.from != Level::Ok {
+                alerts.push(am_alert(
+                    &slot.view.channel,
+                    &slot.view.rule,
+                    tr.from.name(),
+                    &labels,
+                    &message,
+                    now,
+                    now,
+                ));
+            }
+            if tr.to != Level::Ok {
+                alerts.push(am_alert(
+                    &slot.view.channel,
+                    &slot.view.rule,
+                    tr.to.name(),
+                    &labels,
+                    &message,
+                    now,
+                    now + lease.as_millis() as i64,
+                ));
+            }
+            outbox.push((ALERTMANAGER.into(), Value::Array(alerts)));
+        }
+        info!(channel = %slot.view.channel, rule = %slot.view.rule, from = tr.from.name(), to = tr.to.name(), "{message}");
+        self.pending.push(NewTransition {
+            channel: slot.view.channel.clone(),
+            rule: slot.view.rule.clone(),
+            from: tr.from.name().into(),
+            to: tr.to.name().into(),
+            acked: slot.state.acked,
+            value: value.is_finite().then_some(value),
+            message,
+            evidence: ev.cloned().unwrap_or(Value::Null),
+            time_ms: now,
+            outbox,
+        });
+        (self.hook)(&slot.view, true);
+    }
+
+    fn flush(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        match self.store.commit(&self.pending) {
+            Ok(ids) => {
+                self.shared
+                    .transitions
+                    .fetch_add(ids.len() as u64, Ordering::Relaxed);
+                self.pending.clear();
+                self.wake.notify_one();
+            }
+            Err(e) => {
+                self.shared.store_errors.fetch_add(1, Ordering::Relaxed);
+                warn!("alarm transitions not yet stored (retrying): {e}");
+            }
+        }
+        self.publish();
+    }
+
+    fn publish(&self) {
+        *self.shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
+            self.slots.iter().map(|s| s.view.clone()).collect();
+    }
+
+    fn ack(&mut self, id: i64, who: &str) -> Result<Option<AlarmView>, String> {
+        let Some(slot) = self.slots.iter_mut().find(|s| s.view.id == id) else {
+            return Ok(None);
+        };
+        self.store
+            .acknowledge(id, who, now_ms())
+            .map_err(|e| e.to_string())?;
+        slot.state.acknowledge();
+        slot.view.acked = slot.state.acked;
+        let v = slot.view.clone();
+        info!(alarm = id, channel = %v.channel, rule = %v.rule, who, "acknowledged");
+        self.publish();
+        Ok(Some(v))
+    }
+
+    fn reset(&mut self, ci: usize, who: &str) -> Result<usize, String> {
+        let c = self.channels.get(ci).ok_or("no such channel")?.clone();
+        self.store
+            .record_baseline_reset(&c.id, who, now_ms())
+            .map_err(|e| e.to_string())?;
+        let mut n = 0;
+        for s in self.slots.iter_mut().filter(|s| s.channel == ci) {
+            if matches!(s.rule.spec.kind, RuleKind::Baseline { .. }) {
+                s.rule.baseline = Default::default();
+                n += 1;
+            }
+        }
+        info!(channel = %c.id, who, rules = n, "baselines reset");
+        Ok(n)
+    }
+}
+
+/// The channel labels of every channel, for Alertmanager.
+pub fn labels(channels: &[Arc<Channel>]) -> HashMap<String, ChannelLabels> {
+    channels
+        .iter()
+        .map(|c| {
+            (
+                c.id.clone(),
+                ChannelLabels {
+                    machine: c.machine.clone(),
+                    bearing: c.bearing_name.clone(),
+                },
+            )
+        })
+        .collect()
+}

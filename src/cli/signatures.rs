@@ -253,7 +253,7 @@ fn run_build(args: &BuildArgs) -> Result<ExitCode> {
         speeds.last().copied().unwrap_or(spec.rpm_to),
         spec.sizes_m
             .iter()
-            .map(|s| format!("{}", s * 1e3))
+            .map(|&s| millimetres(s))
             .collect::<Vec<_>>()
             .join(", "),
         wall,
@@ -268,6 +268,12 @@ fn run_build(args: &BuildArgs) -> Result<ExitCode> {
         file.parameter_hash
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// A width in metres as millimetres, without float noise: `0.18`, `0.6`.
+fn millimetres(m: f64) -> String {
+    let s = format!("{:.4}", m * 1e3);
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 fn load(path: &Path) -> Result<Library> {
@@ -357,7 +363,7 @@ fn list_text(path: &Path, f: &LibraryFile) -> String {
         sp.rpm_step,
         sp.sizes_m
             .iter()
-            .map(|v| format!("{}", v * 1e3))
+            .map(|&v| millimetres(v))
             .collect::<Vec<_>>()
             .join(", "),
         sp.record_seconds,

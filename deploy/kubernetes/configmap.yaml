@@ -1,0 +1,54 @@
+# The daemon's configuration, one for every sensor host of the DaemonSet; keep it equal
+# to deploy/rotorwatch.toml (tests/deploy.rs checks that it is).
+apiVersion: v1
+kind: ConfigMap
+metadata:
+  name: rotorwatch-config
+  namespace: rotorwatch
+  labels:
+    app.kubernetes.io/name: rotorwatch
+data:
+  rotorwatch.toml: |
+    # rotorwatch on one sensor host: the configuration that deploy/systemd/rotorwatch.service,
+    # the container image (/etc/rotorwatch/rotorwatch.toml) and the Kubernetes ConfigMap use.
+    # `rotorwatch check-config deploy/rotorwatch.toml` checks it (tests/deploy.rs does).
+    #
+    # One daemon per sensor host: its DAQ publishes the host's accelerometers through shared
+    # memory, and the site's Prometheus scrapes every host's /metrics.
+
+    # The state directory of the systemd unit (StateDirectory=rotorwatch).
+    data_dir = "/var/lib/rotorwatch"
+
+    [http]
+    # Prometheus on another host must reach /metrics: listen beyond loopback, and let the
+    # host's firewall admit only the monitoring network. No endpoint here changes state.
+    bind = "0.0.0.0:8080"
+
+    [analysis]
+    window = 65536
+    hop = 16384
+
+    # A two-channel DAQ at 25.6 kHz: drive end and non-drive end of one compressor.
+    [[streams]]
+    name = "compressor-1"
+    channels = 2
+    sample_rate_hz = 25600
+    stale_after_ms = 2000
+
+    [[channels]]
+    id = "compressor-1-de"
+    stream = "compressor-1"
+    index = 0
+    machine = "compressor-1"
+    bearing = "cwru-6205"
+    unit = "g"
+    speed = { source = "tachometer", fallback_rpm = 1797 }
+
+    [[channels]]
+    id = "compressor-1-nde"
+    stream = "compressor-1"
+    index = 1
+    machine = "compressor-1"
+    bearing = "cwru-6203"
+    unit = "g"
+    speed = { source = "tachometer", fallback_rpm = 1797 }

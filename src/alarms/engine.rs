@@ -186,12 +186,21 @@ impl AlarmEngine {
             rejected_seen: Vec::new(),
             pending: Vec::new(),
             index: HashMap::new(),
+            by_channel: Vec::new(),
         };
         engine.index = engine
             .channels
             .iter()
             .enumerate()
             .map(|(i, c)| (c.id.clone(), i))
+            .collect();
+        engine.by_channel = (0..engine.channels.len())
+            .map(|ci| {
+                let mine = |s: &Slot| s.channel == ci;
+                let start = engine.slots.iter().position(mine).unwrap_or(0);
+                let len = engine.slots[start..].iter().take_while(|s| mine(s)).count();
+                start..start + len
+            })
             .collect();
         let thread = std::thread::Builder::new()
             .name("alarms".into())
@@ -273,6 +282,8 @@ struct Engine {
     pending: Vec<NewTransition>,
     /// Channel id to index.
     index: HashMap<String, usize>,
+    /// The slots of each channel (they are created channel by channel, so contiguous).
+    by_channel: Vec<std::ops::Range<usize>>,
 }
 
 fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
@@ -378,11 +389,8 @@ impl Engine {
             return;
         };
         let o = self.observation(ci, latest);
-        let ev = evidence(latest);
-        for si in 0..self.slots.len() {
-            if self.slots[si].channel == ci {
-                self.step(si, &o, Some(&ev));
-            }
+        for si in self.by_channel[ci].clone() {
+            self.step(si, &o, Some(latest));
         }
     }
 
@@ -409,12 +417,16 @@ impl Engine {
         }
     }
 
-    fn step(&mut self, si: usize, o: &Observation, ev: Option<&Value>) {
+    /// One observation for one alarm; `latest` is the report behind it (none for a
+    /// stale stream), whose evidence is stored with a transition.
+    fn step(&mut self, si: usize, o: &Observation, latest: Option<&Latest>) {
         let slot = &mut self.slots[si];
         let (raw, value) = slot.rule.raw_level(o, slot.state.level);
         let Some(tr) = slot.state.step(raw, &slot.rule.spec.timing()) else {
             return;
         };
+        // Formed only for a transition: most reports change nothing.
+        let ev = latest.map(evidence);
         let now = now_ms();
         let message = match &slot.rule.spec.kind {
             RuleKind::Sensor if tr.to == Level::SensorFault => {
@@ -504,7 +516,7 @@ impl Engine {
             acked: slot.state.acked,
             value: value.is_finite().then_some(value),
             message,
-            evidence: ev.cloned().unwrap_or(Value::Null),
+            evidence: ev.unwrap_or(Value::Null),
             time_ms: now,
             outbox,
         });

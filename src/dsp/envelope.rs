@@ -100,6 +100,49 @@ impl Whitened {
         super::spectrum::velocity_rms_from_power(&self.raw_power, self.n, self.df_hz(), band_hz)
     }
 
+    /// The square of [`Whitened::hann_amplitude`], bin by bin, written into `out`, with
+    /// `spectrum` as work space for the rectangular transform: two passes of plain
+    /// arithmetic without a square root per bin, for a caller that reduces the spectrum
+    /// (a peak-hold view takes the root of the few values it keeps).
+    pub fn hann_power_into(&self, spectrum: &mut Vec<Complex32>, out: &mut Vec<f32>) {
+        let m = self.bins.len();
+        let even = self.n.is_multiple_of(2);
+        spectrum.clear();
+        spectrum.extend(
+            self.bins
+                .iter()
+                .zip(&self.raw_power)
+                .map(|(&b, &p)| b * p.sqrt()),
+        );
+        spectrum[0] = Complex32::new(0.0, 0.0);
+        if even {
+            spectrum[m - 1] = Complex32::new(0.0, 0.0);
+        }
+        let gain = self.n as f32 / 2.0;
+        let (one, two) = ((1.0 / gain).powi(2), (2.0 / gain).powi(2));
+        out.clear();
+        out.resize(m, 0.0);
+        let x = spectrum.as_slice();
+        if m < 3 {
+            for (k, o) in out.iter_mut().enumerate() {
+                let below = if k == 0 { x[1 % m].conj() } else { x[k - 1] };
+                let above = if k + 1 < m { x[k + 1] } else { x[k - 1].conj() };
+                *o = (x[k] * 0.5 - (below + above) * 0.25).norm_sqr() * one;
+            }
+            return;
+        }
+        // Inner bins: X_w[k] = X[k]/2 − (X[k−1] + X[k+1])/4, a straight loop.
+        for (o, w) in out[1..m - 1].iter_mut().zip(x.windows(3)) {
+            let v = w[1] * 0.5 - (w[0] + w[2]) * 0.25;
+            *o = v.norm_sqr() * two;
+        }
+        // The ends, where the neighbour outside is the conjugate of the one inside.
+        let first = x[0] * 0.5 - (x[1].conj() + x[1]) * 0.25;
+        out[0] = first.norm_sqr() * one;
+        let last = x[m - 1] * 0.5 - (x[m - 2] + x[m - 2].conj()) * 0.25;
+        out[m - 1] = last.norm_sqr() * if even { one } else { two };
+    }
+
     /// The amplitude-corrected one-sided Hann spectrum of the block (mean removed), as
     /// [`super::spectrum::amplitude_spectrum`] gives it, formed from the rectangular
     /// transform without another FFT: the periodic Hann window's DFT has three bins, so
@@ -424,6 +467,30 @@ mod tests {
                 two * v.norm() / gain
             })
             .collect()
+    }
+
+    #[test]
+    fn the_hann_power_is_the_square_of_the_hann_amplitude() {
+        let mut rng = Lcg::new(14);
+        let mut fft = FftEngine::default();
+        let (mut work, mut power) = (Vec::new(), Vec::new());
+        for n in [16usize, 17, 1000, 4097, 65_536] {
+            let x: Vec<f32> = (0..n)
+                .map(|i| ((0.02 * i as f64).sin() + 0.3 * rng.normal()) as f32)
+                .collect();
+            let w = whiten(&mut fft, 1000.0, &x).unwrap();
+            w.hann_power_into(&mut work, &mut power);
+            let amp = w.hann_amplitude();
+            assert_eq!(power.len(), amp.len());
+            let top = amp.iter().cloned().fold(0.0f32, f32::max);
+            for (k, (p, a)) in power.iter().zip(&amp).enumerate() {
+                let want = a * a;
+                assert!(
+                    (p - want).abs() <= 1e-5 * want + 1e-9 * top * top,
+                    "n {n} bin {k}: {p} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]

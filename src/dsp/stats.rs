@@ -57,6 +57,31 @@ fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
     (mean, hi, lo)
 }
 
+/// Consecutive samples at one extreme that make a flat top.
+const FLAT_RUN: usize = 3;
+
+/// Samples in runs of at least [`FLAT_RUN`] equal to `hi` or to `lo`.
+fn flat_top_samples(x: &[f32], hi: f32, lo: f32) -> usize {
+    let mut total = 0;
+    for rail in [hi, lo] {
+        let mut run = 0usize;
+        for &v in x {
+            if v == rail {
+                run += 1;
+            } else {
+                if run >= FLAT_RUN {
+                    total += run;
+                }
+                run = 0;
+            }
+        }
+        if run >= FLAT_RUN {
+            total += run;
+        }
+    }
+    total
+}
+
 /// Statistics of one block of samples (after removing its mean, except `mean`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct TimeStats {
@@ -72,8 +97,9 @@ pub struct TimeStats {
     pub crest: f64,
     /// Fourth standardised moment (3 for Gaussian noise); 0 for a flat block.
     pub kurtosis: f64,
-    /// Samples within 0.1 % of the extreme value of their sign, counted when at least
-    /// three sit there (an ADC at its ceiling).
+    /// Samples held at the block's largest or smallest value for at least three
+    /// consecutive samples: the flat top of an ADC or amplifier at its rail. (A sine or a
+    /// bounded noise only comes near its extremes; it does not stay on one exact value.)
     pub clipped: usize,
     /// Distinct sample values, counted up to 256 (more are reported as 256).
     pub levels: usize,
@@ -98,7 +124,6 @@ impl TimeStats {
         // Two passes: the mean with the extremes, then the moments about the mean with
         // the samples at the extremes.
         let (mean, hi, lo) = mean_and_range(x);
-        let (hi_cut, lo_cut) = (hi - 1e-3 * hi.abs(), lo + 1e-3 * lo.abs());
         let (mut at_hi, mut at_lo) = (0usize, 0usize);
         let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
         let mut tail = (0.0f64, 0.0f64);
@@ -107,8 +132,8 @@ impl TimeStats {
             let d = f64::from(v) - mean;
             tail.0 += d * d;
             tail.1 += d * d * d * d;
-            at_hi += usize::from(v >= hi_cut);
-            at_lo += usize::from(v <= lo_cut);
+            at_hi += usize::from(v == hi);
+            at_lo += usize::from(v == lo);
         }
         for c in chunks {
             for ((a2, a4), &v) in s2.iter_mut().zip(s4.iter_mut()).zip(c) {
@@ -116,8 +141,8 @@ impl TimeStats {
                 let d2 = d * d;
                 *a2 += d2;
                 *a4 += d2 * d2;
-                at_hi += usize::from(v >= hi_cut);
-                at_lo += usize::from(v <= lo_cut);
+                at_hi += usize::from(v == hi);
+                at_lo += usize::from(v == lo);
             }
         }
         let peak = (f64::from(hi) - mean).max(mean - f64::from(lo));
@@ -131,7 +156,12 @@ impl TimeStats {
         } else {
             (0.0, 0.0)
         };
-        let clipped = [at_hi, at_lo].iter().filter(|&&c| c >= 3).sum();
+        // Only a block that touches an extreme three times can hold a flat top there.
+        let clipped = if at_hi.max(at_lo) >= FLAT_RUN && hi > lo {
+            flat_top_samples(x, hi, lo)
+        } else {
+            0
+        };
         TimeStats {
             n,
             mean,
@@ -254,5 +284,25 @@ mod tests {
             *v = 6.653;
         }
         assert!(TimeStats::of(&x).clipped >= 10);
+    }
+
+    #[test]
+    fn a_slow_sine_and_bounded_noise_are_not_clipping_but_a_clamp_is() {
+        // A 30 Hz shaft line at 25.6 kHz dwells near its peaks (a dozen samples within
+        // 0.1 % of each), and uniform noise has hard bounds: neither is a flat top.
+        let mut rng = Lcg::new(5);
+        let sine: Vec<f32> = (0..65_536)
+            .map(|i| (std::f64::consts::TAU * 30.0 * i as f64 / 25_600.0).sin() as f32)
+            .collect();
+        assert_eq!(TimeStats::of(&sine).clipped, 0);
+        let bounded: Vec<f32> = sine
+            .iter()
+            .map(|&v| 0.2 * v + (rng.uniform() - 0.5) as f32)
+            .collect();
+        assert_eq!(TimeStats::of(&bounded).clipped, 0);
+        // The same sine through an amplifier that saturates at ±0.8: every sample beyond.
+        let clamped: Vec<f32> = sine.iter().map(|&v| v.clamp(-0.8, 0.8)).collect();
+        let beyond = sine.iter().filter(|v| v.abs() >= 0.8).count();
+        assert_eq!(TimeStats::of(&clamped).clipped, beyond);
     }
 }

@@ -312,6 +312,8 @@ impl Monitor {
                 sink: sink.clone(),
                 analyzer: Analyzer::new(settings.clone()),
                 buf: vec![0.0; window],
+                spectrum: Vec::new(),
+                power: Vec::new(),
                 kurtogram_every: cfg.analysis.kurtogram_every.max(1),
             };
             workers.push(
@@ -484,6 +486,9 @@ struct Worker {
     sink: Arc<dyn ReportSink>,
     analyzer: Analyzer,
     buf: Vec<f32>,
+    /// Work space of the raw spectrum view.
+    spectrum: Vec<rustfft::num_complex::Complex32>,
+    power: Vec<f32>,
     kurtogram_every: u32,
 }
 
@@ -562,7 +567,10 @@ impl Worker {
             source
         };
         let raw = match self.analyzer.last_whitened() {
-            Some(w) => report::raw_view(&w.hann_amplitude(), w.df_hz()),
+            Some(w) => {
+                w.hann_power_into(&mut self.spectrum, &mut self.power);
+                report::raw_view_from_power(&self.power, w.df_hz())
+            }
             None => report::raw_view(&[], fs / self.buf.len() as f64),
         };
         let envelope = r.chosen_band().map(|b| report::envelope_view(&b.ses));

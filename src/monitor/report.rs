@@ -191,6 +191,17 @@ pub fn raw_view(amplitude: &[f32], df_hz: f64) -> SpectrumView {
     }
 }
 
+/// The raw spectrum view from a one-sided power spectrum (amplitude squared): the
+/// peak-hold is taken on the power and the root of each kept value (the same points as
+/// [`raw_view`] of the amplitude, since the root is monotonic).
+pub fn raw_view_from_power(power: &[f32], df_hz: f64) -> SpectrumView {
+    let mut v = raw_view(power, df_hz);
+    for x in &mut v.values {
+        *x = x.sqrt();
+    }
+    v
+}
+
 /// The envelope spectrum view, up to where the SES is exact.
 pub fn envelope_view(ses: &EnvelopeSpectrum) -> SpectrumView {
     let bins = ((ses.valid_hz / ses.df_hz).floor() as usize + 1).min(ses.power.len());

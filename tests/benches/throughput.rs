@@ -228,8 +228,10 @@ fn run(n: usize, a: &Args) -> bool {
     let dir = tempfile::tempdir().unwrap();
     let streams = n.div_ceil(a.per_stream);
     let tag = format!("tp{}-{n}", std::process::id());
+    // The alarm database goes with the run, not into the working directory.
     let mut cfg = format!(
-        "[analysis]\nwindow = {WINDOW}\nhop = {HOP}\nthreads = {}\n",
+        "data_dir = {:?}\n[analysis]\nwindow = {WINDOW}\nhop = {HOP}\nthreads = {}\n",
+        dir.path().display().to_string(),
         a.threads
     );
     let mut wavs = Vec::new();

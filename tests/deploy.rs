@@ -240,11 +240,16 @@ fn prometheus_evaluates_every_dashboard_and_alert_expression() {
     let prom = Prometheus::start(&prometheus, demo.port);
 
     // Two scrapes that carry every channel's indicators, with a window analysed between
-    // them (else the histograms' rates over the minute are 0/0).
+    // them (else the histograms' rates over the minute are 0/0), and the signature match
+    // of both channels (the demo builds its library in its first seconds).
     wait_for(
-        "two scrapes of both channels",
-        Duration::from_secs(60),
+        "two scrapes of both channels, with their signature match",
+        Duration::from_secs(120),
         || {
+            let matched = prom.query("rotorwatch_match_available == 1").ok()?;
+            if matched.len() != 2 {
+                return None;
+            }
             let r = prom
                 .query("count_over_time(rotorwatch_last_report_timestamp_seconds[1m])")
                 .ok()?;

@@ -100,6 +100,10 @@ impl std::fmt::Debug for AlarmEngine {
     }
 }
 
+/// How long a stream that has never delivered a frame may take before its channels'
+/// sensor rules call it stale.
+const NEVER_DELIVERED_GRACE: Duration = Duration::from_secs(60);
+
 /// Where the engine's transitions are delivered: the outbox rows it writes and the
 /// notifier it wakes.
 #[derive(Debug, Clone)]
@@ -187,6 +191,7 @@ impl AlarmEngine {
             pending: Vec::new(),
             index: HashMap::new(),
             by_channel: Vec::new(),
+            started: Instant::now(),
         };
         engine.index = engine
             .channels
@@ -284,6 +289,8 @@ struct Engine {
     index: HashMap<String, usize>,
     /// The slots of each channel (they are created channel by channel, so contiguous).
     by_channel: Vec<std::ops::Range<usize>>,
+    /// When the engine started.
+    started: Instant,
 }
 
 fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
@@ -377,6 +384,16 @@ impl Engine {
             line_snr_db: snr,
             verdict_class: r.verdict.class.id().to_string(),
             verdict_strength: strength_rank(r.verdict.strength),
+            match_class: r
+                .signature_match
+                .result
+                .as_ref()
+                .map(|m| m.best.id().to_string()),
+            match_similarity: r
+                .signature_match
+                .result
+                .as_ref()
+                .map_or(0.0, |m| m.similarity),
             no_signal: r.verdict.class == crate::diagnosis::FaultClass::NoSignal,
             clipped_samples: r.stats.clipped_samples,
             bad_frames: bad,
@@ -399,10 +416,13 @@ impl Engine {
         for si in 0..self.slots.len() {
             let ci = self.slots[si].channel;
             let c = &self.channels[ci];
-            let stale = self.streams[c.stream_index]
-                .stats
-                .stale
-                .load(Ordering::Relaxed);
+            let st = &self.streams[c.stream_index].stats;
+            // A stream that has not delivered yet is starting (a DAQ, a simulator's
+            // transient): /readyz says so. It is a sensor fault once it has delivered and
+            // stopped, or if it never delivers within the grace period.
+            let stale = st.stale.load(Ordering::Relaxed)
+                && (st.frames.load(Ordering::Relaxed) > 0
+                    || self.started.elapsed() >= NEVER_DELIVERED_GRACE);
             let sensor = matches!(self.slots[si].rule.spec.kind, RuleKind::Sensor);
             if sensor && (stale || self.slots[si].state.level == Level::SensorFault) {
                 // A live stream's reports clear the fault; a stale one keeps it up.
@@ -436,12 +456,17 @@ impl Engine {
                     Rule::sensor_reason(o)
                 )
             }
-            RuleKind::Verdict { .. } => format!(
-                "{} on {}: verdict {} (strength {})",
+            RuleKind::Verdict { min_similarity, .. } => format!(
+                "{} on {}: verdict {} (strength {}){}",
                 tr.to.name(),
                 slot.view.channel,
                 o.verdict_class,
-                ["none", "weak", "clear", "strong"][usize::from(o.verdict_strength.min(3))]
+                ["none", "weak", "clear", "strong"][usize::from(o.verdict_strength.min(3))],
+                match (&o.match_class, min_similarity) {
+                    (Some(c), _) => format!("; signature match {c} {:.2}", o.match_similarity),
+                    (None, Some(_)) => "; no signature match, so the verdict alone".into(),
+                    (None, None) => String::new(),
+                }
             ),
             _ if value.is_finite() => format!(
                 "{} on {}: {} reads {value:.3}",

@@ -273,6 +273,10 @@ pub struct Observation {
     pub verdict_class: String,
     /// Its strength: 0 none, 1 weak, 2 clear, 3 strong.
     pub verdict_strength: u8,
+    /// The signature match's best class id, when a match was made.
+    pub match_class: Option<String>,
+    /// Its similarity in [0, 1] (0 without a match).
+    pub match_similarity: f64,
     /// The window had no signal (flat line, dead sensor).
     pub no_signal: bool,
     /// Samples at the ADC's ceiling.
@@ -383,6 +387,12 @@ pub enum RuleKind {
         /// weak, clear or strong (default strong).
         #[serde(default = "default_danger_at")]
         danger_at: String,
+        /// When set, the verdict must be confirmed by the signature match: the match's
+        /// best class is the verdict's class with at least this similarity, else the rule
+        /// reads ok. Without a match (no library, a speed outside its grid) the verdict
+        /// alone decides, and the alarm's message says so.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min_similarity: Option<f64>,
     },
     /// Sensor faults: stale stream, flat line, clipping, malformed frames.
     Sensor,
@@ -473,6 +483,7 @@ impl RuleSpec {
                     classes: default_classes(),
                     alert_at: default_alert_at(),
                     danger_at: default_danger_at(),
+                    min_similarity: None,
                 },
                 3,
                 5,
@@ -601,7 +612,16 @@ impl RuleSpec {
                 classes,
                 alert_at,
                 danger_at,
+                min_similarity,
             } => {
+                if let Some(m) = min_similarity
+                    && !(m.is_finite() && (0.0..=1.0).contains(m))
+                {
+                    bad(
+                        "min_similarity",
+                        format!("{m}: a similarity lies in [0, 1]"),
+                    );
+                }
                 for c in classes {
                     if !["outer_race", "inner_race", "ball", "cage", "unclassified"]
                         .contains(&c.as_str())
@@ -711,8 +731,15 @@ impl Rule {
                 classes,
                 alert_at,
                 danger_at,
+                min_similarity,
             } => {
-                let hit = classes.contains(&o.verdict_class);
+                let confirmed = match (min_similarity, &o.match_class) {
+                    (Some(min), Some(class)) => {
+                        *class == o.verdict_class && o.match_similarity >= *min
+                    }
+                    _ => true,
+                };
+                let hit = classes.contains(&o.verdict_class) && confirmed;
                 let s = if o.verdict_class == "unclassified" {
                     2
                 } else {
@@ -839,6 +866,59 @@ mod tests {
             })
         );
         assert!(!s.acked, "acknowledgement is spent once the alarm clears");
+    }
+
+    #[test]
+    fn a_verdict_rule_with_min_similarity_needs_the_match_to_agree() {
+        let spec = |min| RuleSpec {
+            kind: RuleKind::Verdict {
+                classes: default_classes(),
+                alert_at: default_alert_at(),
+                danger_at: default_danger_at(),
+                min_similarity: min,
+            },
+            ..RuleSpec::defaults()[0].clone()
+        };
+        let seen = |class: Option<&str>, sim: f64| Observation {
+            verdict_class: "ball".into(),
+            verdict_strength: 3,
+            match_class: class.map(str::to_string),
+            match_similarity: sim,
+            ..Observation::default()
+        };
+        let mut plain = Rule::new(spec(None));
+        let mut confirmed = Rule::new(spec(Some(0.5)));
+        // The verdict alone: danger whatever the match says.
+        assert_eq!(
+            plain.raw_level(&seen(Some("inner_race"), 0.9), Level::Ok).0,
+            Level::Danger
+        );
+        // Confirmation asked for: another best class, or too weak a fit, reads ok.
+        assert_eq!(
+            confirmed
+                .raw_level(&seen(Some("inner_race"), 0.9), Level::Ok)
+                .0,
+            Level::Ok
+        );
+        assert_eq!(
+            confirmed.raw_level(&seen(Some("ball"), 0.4), Level::Ok).0,
+            Level::Ok
+        );
+        assert_eq!(
+            confirmed.raw_level(&seen(Some("ball"), 0.6), Level::Ok).0,
+            Level::Danger
+        );
+        // No match at all (no library): the verdict alone decides.
+        assert_eq!(
+            confirmed.raw_level(&seen(None, 0.0), Level::Ok).0,
+            Level::Danger
+        );
+        assert!(
+            spec(Some(1.5))
+                .validate("alarms.rules[0]")
+                .iter()
+                .any(|(k, _)| k.ends_with("min_similarity"))
+        );
     }
 
     #[test]

@@ -57,6 +57,11 @@ pub struct ServeConfig {
     /// Alarm rules, history and notifications.
     #[serde(default)]
     pub alarms: AlarmsConfig,
+    /// The fault-signature library's grid and sensor model (`rotorwatch signatures
+    /// build --config` builds `<data_dir>/signatures.json` from it; the daemon refuses a
+    /// library built for other values).
+    #[serde(default)]
+    pub signatures: crate::signatures::LibrarySpec,
 }
 
 /// Alarms: rules, the database, the sinks and the API tokens.
@@ -471,6 +476,13 @@ impl ServeConfig {
             }],
             channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
             alarms: AlarmsConfig::default(),
+            // The demo rotor turns at 600 r/min: a grid around it is built in seconds.
+            signatures: crate::signatures::LibrarySpec {
+                rpm_from: 540.0,
+                rpm_to: 660.0,
+                rpm_step: 60.0,
+                ..crate::signatures::LibrarySpec::default()
+            },
         }
     }
 
@@ -707,6 +719,10 @@ impl ServeConfig {
             if let Some(b) = c.band_hz {
                 check_band(&mut bad, &p("band_hz"), b);
             }
+        }
+        for problem in self.signatures.validate("signatures.") {
+            let (path, message) = problem.split_once(": ").unwrap_or(("signatures", &problem));
+            bad(path.to_string(), message.to_string());
         }
         let al = &self.alarms;
         if al.database.as_os_str().is_empty() {

@@ -28,6 +28,14 @@ pub const CLASSES: [FaultClass; 7] = [
     FaultClass::NoSignal,
 ];
 
+/// Classes a signature library holds (`rotorwatch_match_similarity`).
+const MATCH_CLASSES: [FaultClass; 4] = [
+    FaultClass::Normal,
+    FaultClass::OuterRace,
+    FaultClass::InnerRace,
+    FaultClass::Ball,
+];
+
 const CH: [&str; 3] = ["channel", "machine", "bearing"];
 
 /// Every metric of the daemon.
@@ -45,6 +53,8 @@ pub struct Metrics {
     shaft_speed: GaugeVec,
     verdict: IntGaugeVec,
     verdict_score: GaugeVec,
+    match_similarity: GaugeVec,
+    match_available: IntGaugeVec,
     last_report: GaugeVec,
     windows: IntCounterVec,
     skipped: IntCounterVec,
@@ -170,6 +180,18 @@ impl Metrics {
                 &r,
                 "rotorwatch_verdict_score",
                 "Evidence score of the latest verdict (0 for normal).",
+                &CH,
+            ),
+            match_similarity: gauge(
+                &r,
+                "rotorwatch_match_similarity",
+                "Similarity in [0, 1] of the latest report to each class's simulated signature (absent while no match is available).",
+                &["channel", "machine", "bearing", "class"],
+            ),
+            match_available: int_gauge(
+                &r,
+                "rotorwatch_match_available",
+                "1 when the latest report was matched against the signature library, 0 when no match was available (see the report's signature_match.unavailable).",
                 &CH,
             ),
             last_report: gauge(
@@ -485,6 +507,26 @@ impl ReportSink for Metrics {
             self.verdict
                 .with_label_values(&[l[0], l[1], l[2], class.id()])
                 .set(i64::from(class == r.verdict.class));
+        }
+        let m = &r.signature_match;
+        self.match_available
+            .with_label_values(&l)
+            .set(i64::from(m.available));
+        match &m.result {
+            Some(found) => {
+                for cs in &found.classes {
+                    self.match_similarity
+                        .with_label_values(&[l[0], l[1], l[2], cs.class.id()])
+                        .set(cs.similarity);
+                }
+            }
+            None => {
+                for class in MATCH_CLASSES {
+                    let _ =
+                        self.match_similarity
+                            .remove_label_values(&[l[0], l[1], l[2], class.id()]);
+                }
+            }
         }
         for f in Family::ALL {
             let d = [l[0], l[1], l[2], family_id(f)];

@@ -16,6 +16,7 @@ use crate::diagnosis::{Analyzer, Settings, Speed};
 use crate::dsp::Kurtogram;
 use crate::ingest::frame::StreamSpec;
 use crate::ingest::stream::{Ingest, IngestConfig, IngestError, IngestStats, monotonic_ns};
+use crate::signatures::Library;
 use report::{BandView, ChannelReport, SpectrumView, StatsView, VerdictView};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -172,6 +173,52 @@ pub struct Monitor {
     queue: Arc<Queue>,
     scheduler: Option<JoinHandle<()>>,
     workers: Vec<JoinHandle<()>>,
+    /// The signature library every report is matched against, or why there is none.
+    pub library: LibrarySlot,
+}
+
+/// The signature library in force, replaceable while the daemon runs (the demo builds
+/// its own after starting): each window takes the current one.
+#[derive(Debug, Clone)]
+pub struct LibrarySlot(Arc<std::sync::RwLock<Arc<Result<Library, String>>>>);
+
+impl LibrarySlot {
+    /// A slot holding `library`.
+    pub fn new(library: Result<Library, String>) -> LibrarySlot {
+        LibrarySlot(Arc::new(std::sync::RwLock::new(Arc::new(library))))
+    }
+
+    /// The library now in force.
+    pub fn current(&self) -> Arc<Result<Library, String>> {
+        self.0.read().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Puts `library` in force for the windows that follow.
+    pub fn replace(&self, library: Result<Library, String>) {
+        *self.0.write().unwrap_or_else(|p| p.into_inner()) = Arc::new(library);
+    }
+}
+
+/// The library file of a configuration.
+pub fn library_path(cfg: &ServeConfig) -> std::path::PathBuf {
+    cfg.data_dir.join("signatures.json")
+}
+
+/// The signature library of `cfg` ([`library_path`]), checked against its
+/// `[signatures]` table, or the reason it cannot be used (the verdict then stands on the
+/// evidence alone).
+pub fn load_library(cfg: &ServeConfig) -> Result<Library, String> {
+    let path = library_path(cfg);
+    let lib = Library::load(&path).map_err(|e| e.to_string())?;
+    let model = match &cfg.signatures.model {
+        None => crate::sim::params::PAPER_RIG.to_string(),
+        Some(m) => std::fs::read_to_string(m)
+            .map_err(|e| format!("reading signatures.model {}: {e}", m.display()))?,
+    };
+    lib.check_parameters(&cfg.signatures, &model).map_err(|e| {
+        format!("{e}; rebuild it with `rotorwatch signatures build --config <this config>`")
+    })?;
+    Ok(lib)
 }
 
 impl std::fmt::Debug for Monitor {
@@ -302,6 +349,7 @@ impl Monitor {
             false_alarm: cfg.analysis.false_alarm,
             ..Settings::default()
         };
+        let library = LibrarySlot::new(load_library(cfg));
         let mut workers = Vec::with_capacity(threads);
         for i in 0..threads {
             let w = Worker {
@@ -312,6 +360,7 @@ impl Monitor {
                 sink: sink.clone(),
                 analyzer: Analyzer::new(settings.clone()),
                 buf: vec![0.0; window],
+                library: library.clone(),
                 spectrum: Vec::new(),
                 power: Vec::new(),
                 kurtogram_every: cfg.analysis.kurtogram_every.max(1),
@@ -345,6 +394,7 @@ impl Monitor {
             queue,
             scheduler: Some(scheduler),
             workers,
+            library,
         })
     }
 
@@ -486,6 +536,8 @@ struct Worker {
     sink: Arc<dyn ReportSink>,
     analyzer: Analyzer,
     buf: Vec<f32>,
+    /// The signature library, or why there is none.
+    library: LibrarySlot,
     /// Work space of the raw spectrum view.
     spectrum: Vec<rustfft::num_complex::Complex32>,
     power: Vec<f32>,
@@ -613,6 +665,7 @@ impl Worker {
             band,
             line_threshold: r.line_threshold,
             lines: report::lines_view(&r),
+            signature_match: report::MatchView::of(&self.library.current(), &c.bearing_name, &r),
             verdict: VerdictView {
                 class: r.verdict.class,
                 strength: r.verdict.strength,

@@ -4,6 +4,7 @@
 use crate::bearing::{DefectFrequencies, Family};
 use crate::diagnosis::{FaultClass, LineKind, Report};
 use crate::dsp::EnvelopeSpectrum;
+use crate::signatures::{Library, Match};
 use serde::Serialize;
 
 /// Points a served spectrum is reduced to (peak-hold, so no line is lost).
@@ -136,10 +137,54 @@ pub struct ChannelReport {
     pub lines: Vec<LineView>,
     /// The verdict.
     pub verdict: VerdictView,
+    /// The match against the simulated fault signatures: beside the verdict, never
+    /// inside it.
+    pub signature_match: MatchView,
     /// Time to analyse the window, ms.
     pub processing_ms: f64,
     /// From the arrival of the frame that completed the window to this report, ms.
     pub latency_ms: f64,
+}
+
+/// The signature match of one report, or why there is none (no library, another
+/// parameter set, a bearing or speed the library does not cover, no signal).
+#[derive(Debug, Clone, Serialize)]
+pub struct MatchView {
+    /// Whether a match was made.
+    pub available: bool,
+    /// Why not, when it was not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unavailable: Option<String>,
+    /// The match: `classes` (similarity and best defect size of each), `best`,
+    /// `similarity`, `margin`, `agreeing`, `disagreeing`, `summary`.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub result: Option<Match>,
+}
+
+impl MatchView {
+    /// No match, for `reason`.
+    pub fn unavailable(reason: impl Into<String>) -> MatchView {
+        MatchView {
+            available: false,
+            unavailable: Some(reason.into()),
+            result: None,
+        }
+    }
+
+    /// The match of `report` (of a channel watching `bearing`) against `library`.
+    pub fn of(library: &Result<Library, String>, bearing: &str, report: &Report) -> MatchView {
+        match library {
+            Err(reason) => MatchView::unavailable(reason.clone()),
+            Ok(lib) => match lib.match_report(bearing, report) {
+                Ok(m) => MatchView {
+                    available: true,
+                    unavailable: None,
+                    result: Some(m),
+                },
+                Err(e) => MatchView::unavailable(format!("{bearing}: {e}")),
+            },
+        }
+    }
 }
 
 /// A spectrum reduced to at most [`SPECTRUM_POINTS`] points by peak hold.

@@ -34,17 +34,71 @@ pub enum LogFormat {
     Json,
 }
 
-/// Sets up tracing once: `RUST_LOG` filters (default `info`), on stderr.
+/// Sets up tracing once: `RUST_LOG` filters (default `info`), on stderr; colours only
+/// when stderr is a terminal (not in a journal or a file), or never with `NO_COLOR`.
 pub fn init_logging(format: LogFormat) {
+    use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let b = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(colour)
         .with_writer(std::io::stderr);
     let _ = match format {
         LogFormat::Human => b.try_init(),
         LogFormat::Json => b.json().flatten_event(true).try_init(),
     };
+}
+
+/// Builds the demo's signature library (the paper bearing over the demo config's small
+/// speed grid) on a thread of its own, at low cost to the analysis, saves it under the
+/// data directory and puts it in force; the next start finds it there.
+fn demo_library(cfg: &ServeConfig, slot: &crate::monitor::LibrarySlot) -> std::io::Result<()> {
+    let cfg = cfg.clone();
+    let slot = slot.clone();
+    std::thread::Builder::new()
+        .name("demo-signatures".into())
+        .spawn(move || {
+            let path = crate::monitor::library_path(&cfg);
+            let catalogue = Catalogue::builtin();
+            let bearings: Vec<String> = {
+                let mut b: Vec<String> = cfg.channels.iter().map(|c| c.bearing.clone()).collect();
+                b.dedup();
+                b
+            };
+            info!(library = %path.display(), bearings = %bearings.join(", "), "building the demo's signature library (one thread; the match is unavailable until it is done)");
+            let t0 = std::time::Instant::now();
+            let created = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            let req = crate::signatures::BuildRequest {
+                spec: &cfg.signatures,
+                model_toml: crate::sim::params::PAPER_RIG,
+                model_source: "built-in config/paper_rig.toml",
+                catalogue: &catalogue,
+                bearings: &bearings,
+                previous: None,
+                threads: 1,
+                path: &path,
+                created_unix_s: created,
+            };
+            let built = match crate::signatures::build(&req, &mut |_| {}) {
+                Ok(b) => b,
+                Err(e) => return warn!("the demo's signature library failed to build: {e}"),
+            };
+            if let Err(e) = built.library.save(&path) {
+                return warn!("the demo's signature library could not be saved: {e}");
+            }
+            slot.replace(crate::monitor::load_library(&cfg));
+            info!(
+                library = %path.display(),
+                signatures = built.simulated,
+                seconds = format_args!("{:.1}", t0.elapsed().as_secs_f64()),
+                "demo signature library built: every report is matched from now on"
+            );
+        })
+        .map(|_| ())
 }
 
 /// What `serve` runs.
@@ -217,6 +271,14 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     });
     let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
     metrics.register_monitor(&monitor);
+    match &*monitor.library.current() {
+        Ok(lib) => info!(
+            library = %lib.path().display(),
+            bearings = %lib.bearing_names().join(", "),
+            "signature library loaded: every report is matched"
+        ),
+        Err(reason) => warn!("signature match unavailable: {reason}"),
+    }
     let wake = Arc::new(tokio::sync::Notify::new());
     let engine = {
         let m = metrics.clone();
@@ -247,6 +309,12 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
         Some(d) => Some(demo::start(d.clone()).context("starting the demo publisher")?),
         None => None,
     };
+    if opts.demo.is_some()
+        && !crate::monitor::library_path(cfg).exists()
+        && let Err(e) = demo_library(cfg, &monitor.library)
+    {
+        warn!("the demo's signature library is not being built: {e}");
+    }
     let notifier = {
         let m = metrics.clone();
         Notifier::new(

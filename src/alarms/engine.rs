@@ -10,8 +10,9 @@
 use super::notify::{ALERTMANAGER, ChannelLabels, am_alert, now_ms};
 use super::rules::{AlarmState, FAMILIES, Level, Observation, Rule, RuleKind, RuleSpec};
 use super::store::{NewTransition, Store, StoreError};
+use crate::ingest::stream::IngestStats;
 use crate::monitor::report::SPECTRUM_POINTS;
-use crate::monitor::{Channel, Latest, ReportSink, StreamHandle};
+use crate::monitor::{Channel, Latest, ReportSink};
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::HashMap;
@@ -125,7 +126,7 @@ impl AlarmEngine {
         store: Store,
         specs: Vec<RuleSpec>,
         channels: Arc<Vec<Arc<Channel>>>,
-        streams: Arc<Vec<StreamHandle>>,
+        streams: Vec<Arc<IngestStats>>,
         outlets: Outlets,
         hook: TransitionHook,
     ) -> Result<AlarmEngine, StoreError> {
@@ -275,7 +276,8 @@ struct Engine {
     store: Store,
     slots: Vec<Slot>,
     channels: Arc<Vec<Arc<Channel>>>,
-    streams: Arc<Vec<StreamHandle>>,
+    /// Each stream's counters (not the streams: the monitor stops those alone).
+    streams: Vec<Arc<IngestStats>>,
     sinks: Vec<String>,
     lease: Option<Duration>,
     wake: Arc<tokio::sync::Notify>,
@@ -363,7 +365,7 @@ impl Engine {
     fn observation(&mut self, ci: usize, latest: &Latest) -> Observation {
         let r = &latest.report;
         let c = &self.channels[ci];
-        let st = &self.streams[c.stream_index].stats;
+        let st = &self.streams[c.stream_index];
         let rejected: u64 = st.rejected.iter().map(|a| a.load(Ordering::Relaxed)).sum();
         let bad = rejected.saturating_sub(self.rejected_seen[ci]);
         self.rejected_seen[ci] = rejected;
@@ -416,7 +418,7 @@ impl Engine {
         for si in 0..self.slots.len() {
             let ci = self.slots[si].channel;
             let c = &self.channels[ci];
-            let st = &self.streams[c.stream_index].stats;
+            let st = &self.streams[c.stream_index];
             // A stream that has not delivered yet is starting (a DAQ, a simulator's
             // transient): /readyz says so. It is a sensor fault once it has delivered and
             // stopped, or if it never delivers within the grace period.

@@ -286,7 +286,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             engine_store,
             cfg.alarms.rules(),
             monitor.channels.clone(),
-            monitor.streams.clone(),
+            monitor.streams.iter().map(|s| s.stats.clone()).collect(),
             Outlets {
                 sinks: webhooks.iter().map(|w| w.name.clone()).collect(),
                 alertmanager_lease: alertmanager.as_ref().map(|a| 4 * a.resend),

@@ -19,42 +19,85 @@ pub fn mean(x: &[f32]) -> f64 {
     (acc.iter().sum::<f64>() + rest) / x.len() as f64
 }
 
-/// The mean of `x` exactly as [`mean`] sums it, with the largest and smallest sample
-/// (comparisons rather than `f32::max`, which must handle NaN, in the same eight lanes),
-/// in one pass. `x` must not be empty.
+/// The mean of `x` with the largest and smallest sample, in one pass: sums in eight `f32`
+/// lanes per block of [`BLOCK`] samples joined in `f64` (as [`moments_about`]), extremes
+/// by comparisons rather than `f32::max`, which must handle NaN. `x` must not be empty.
 fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
-    let mut acc = [0.0f64; 8];
+    let mut sum = 0.0f64;
     let (mut his, mut los) = ([f32::MIN; 8], [f32::MAX; 8]);
-    let chunks = x.chunks_exact(8);
-    let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
-    for &v in chunks.remainder() {
-        if v > his[0] {
-            his[0] = v;
-        }
-        if v < los[0] {
-            los[0] = v;
-        }
-    }
-    for c in chunks {
-        for (((a, h), l), &v) in acc
-            .iter_mut()
-            .zip(his.iter_mut())
-            .zip(los.iter_mut())
-            .zip(c)
-        {
-            *a += f64::from(v);
-            if v > *h {
-                *h = v;
-            }
-            if v < *l {
-                *l = v;
+    for block in x.chunks(BLOCK) {
+        let mut acc = [0.0f32; 8];
+        let lanes = block.chunks_exact(8);
+        let rest = lanes.remainder();
+        for c in lanes {
+            for j in 0..8 {
+                let v = c[j];
+                acc[j] += v;
+                if v > his[j] {
+                    his[j] = v;
+                }
+                if v < los[j] {
+                    los[j] = v;
+                }
             }
         }
+        for &v in rest {
+            acc[0] += v;
+            if v > his[0] {
+                his[0] = v;
+            }
+            if v < los[0] {
+                los[0] = v;
+            }
+        }
+        sum += acc.iter().map(|&v| f64::from(v)).sum::<f64>();
     }
-    let mean = (acc.iter().sum::<f64>() + rest) / x.len() as f64;
     let hi = his.iter().fold(f32::MIN, |a, &b| if b > a { b } else { a });
     let lo = los.iter().fold(f32::MAX, |a, &b| if b < a { b } else { a });
-    (mean, hi, lo)
+    (sum / x.len() as f64, hi, lo)
+}
+
+/// Samples summed in `f32` lanes before their sums join the `f64` totals: short enough
+/// that a lane's rounding stays near 1e-5 relative, long enough to vectorise.
+const BLOCK: usize = 512;
+
+/// Σ(x − mean)², Σ(x − mean)⁴ and the counts of samples equal to `hi` and to `lo`, in
+/// one pass: eight `f32` lanes per block of [`BLOCK`] samples, the block sums added in
+/// `f64`.
+fn moments_about(x: &[f32], mean: f64, hi: f32, lo: f32) -> (f64, f64, usize, usize) {
+    let m = mean as f32;
+    let (mut s2, mut s4) = (0.0f64, 0.0f64);
+    let (mut at_hi, mut at_lo) = (0usize, 0usize);
+    for block in x.chunks(BLOCK) {
+        let (mut a2, mut a4) = ([0.0f32; 8], [0.0f32; 8]);
+        let (mut h, mut l) = ([0u32; 8], [0u32; 8]);
+        let lanes = block.chunks_exact(8);
+        let rest = lanes.remainder();
+        for c in lanes {
+            for j in 0..8 {
+                let v = c[j];
+                let d = v - m;
+                let d2 = d * d;
+                a2[j] += d2;
+                a4[j] += d2 * d2;
+                h[j] += u32::from(v == hi);
+                l[j] += u32::from(v == lo);
+            }
+        }
+        for &v in rest {
+            let d = v - m;
+            let d2 = d * d;
+            a2[0] += d2;
+            a4[0] += d2 * d2;
+            h[0] += u32::from(v == hi);
+            l[0] += u32::from(v == lo);
+        }
+        s2 += a2.iter().map(|&v| f64::from(v)).sum::<f64>();
+        s4 += a4.iter().map(|&v| f64::from(v)).sum::<f64>();
+        at_hi += h.iter().sum::<u32>() as usize;
+        at_lo += l.iter().sum::<u32>() as usize;
+    }
+    (s2, s4, at_hi, at_lo)
 }
 
 /// Consecutive samples at one extreme that make a flat top.
@@ -124,32 +167,10 @@ impl TimeStats {
         // Two passes: the mean with the extremes, then the moments about the mean with
         // the samples at the extremes.
         let (mean, hi, lo) = mean_and_range(x);
-        let (mut at_hi, mut at_lo) = (0usize, 0usize);
-        let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
-        let mut tail = (0.0f64, 0.0f64);
-        let chunks = x.chunks_exact(4);
-        for &v in chunks.remainder() {
-            let d = f64::from(v) - mean;
-            tail.0 += d * d;
-            tail.1 += d * d * d * d;
-            at_hi += usize::from(v == hi);
-            at_lo += usize::from(v == lo);
-        }
-        for c in chunks {
-            for ((a2, a4), &v) in s2.iter_mut().zip(s4.iter_mut()).zip(c) {
-                let d = f64::from(v) - mean;
-                let d2 = d * d;
-                *a2 += d2;
-                *a4 += d2 * d2;
-                at_hi += usize::from(v == hi);
-                at_lo += usize::from(v == lo);
-            }
-        }
+        let (m2_sum, m4_sum, at_hi, at_lo) = moments_about(x, mean, hi, lo);
         let peak = (f64::from(hi) - mean).max(mean - f64::from(lo));
-        let mut m2 = s2.iter().sum::<f64>() + tail.0;
-        let mut m4 = s4.iter().sum::<f64>() + tail.1;
-        m2 /= n as f64;
-        m4 /= n as f64;
+        let m2 = m2_sum / n as f64;
+        let m4 = m4_sum / n as f64;
         let rms = m2.sqrt();
         let (crest, kurtosis) = if m2 > 0.0 {
             (peak / rms, m4 / (m2 * m2))

@@ -288,6 +288,12 @@ fn viewer_lists_channels_and_draws_both_spectra_with_cursors_in_chromium() {
             })
             .then_some(())
     });
+    // And the signature match, once the demo has built its library.
+    wait_for("the signature match", Duration::from_secs(120), || {
+        get_json(port, "/api/v1/channels/demo-ball")
+            .filter(|(s, v)| *s == 200 && v["report"]["signature_match"]["available"] == true)
+            .map(|_| ())
+    });
     let t_demo = t0.elapsed();
 
     let mut b = Browser::launch(&chromium);
@@ -364,6 +370,11 @@ fn viewer_lists_channels_and_draws_both_spectra_with_cursors_in_chromium() {
         canvases_ok(&px).ok().map(|_| px)
     });
     let verdict = b.eval(s, "document.getElementById('verdict').textContent");
+    let matched = b.eval(s, "document.getElementById('match').textContent");
+    assert!(
+        matched.as_str().is_some_and(|m| m.contains("similarity")),
+        "the page shows the signature match: {matched}"
+    );
     let lines = b.eval(s, "document.querySelectorAll('#lines tr').length");
     assert!(
         lines.as_u64() > Some(5),

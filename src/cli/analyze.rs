@@ -7,7 +7,8 @@ use crate::bearing::{BearingGeometry, Catalogue, Family};
 use crate::diagnosis::{Analyzer, FaultClass, Report, Settings};
 use crate::dsp::resample::decimate;
 use crate::ingest::file::{Recording, Sourced, read_recording};
-use crate::signatures::{DEFAULT_LIBRARY_PATH, Library, LibraryError, Match};
+use crate::monitor::report::MatchView;
+use crate::signatures::{DEFAULT_LIBRARY_PATH, Library, LibraryError};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -73,19 +74,15 @@ pub struct AnalyzeArgs {
     pub library: PathBuf,
 }
 
-/// The signature match of one report, as printed beside the verdict.
+/// The signature match of one report, as printed beside the verdict: the daemon's view
+/// of it, and the library file it came from.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct MatchOutcome {
-    /// Whether a match was made.
-    pub available: bool,
     /// The library file.
     pub library: PathBuf,
-    /// Why not, when it was not.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub unavailable: Option<String>,
-    /// The match, when there is one.
-    #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    pub result: Option<Match>,
+    /// Whether a match was made, why not, or the match.
+    #[serde(flatten)]
+    pub view: MatchView,
 }
 
 impl MatchOutcome {
@@ -95,24 +92,19 @@ impl MatchOutcome {
         bearing: &str,
         report: &Report,
     ) -> MatchOutcome {
-        let (result, unavailable) = match library {
-            Err(e) => (None, Some(e.to_string())),
-            Ok(lib) => match lib.match_report(bearing, report) {
-                Ok(m) => (Some(m), None),
-                Err(e) => (None, Some(format!("{bearing}: {e}"))),
-            },
+        let view = match library {
+            Err(e) => MatchView::unavailable(e.to_string()),
+            Ok(lib) => MatchView::matched(lib, bearing, report),
         };
         MatchOutcome {
-            available: result.is_some(),
             library: path.to_path_buf(),
-            unavailable,
-            result,
+            view,
         }
     }
 
     /// A short form for one-line output: `ball 0.74` or `unavailable`.
     fn short(&self) -> String {
-        match &self.result {
+        match &self.view.result {
             Some(m) => format!("{} {:.2}", m.best.id(), m.similarity),
             None => "unavailable".into(),
         }
@@ -121,7 +113,7 @@ impl MatchOutcome {
     /// The lines of the human report.
     fn text(&self) -> String {
         let mut s = String::new();
-        match &self.result {
+        match &self.view.result {
             Some(m) => {
                 let _ = writeln!(
                     s,
@@ -145,7 +137,7 @@ impl MatchOutcome {
                 let _ = writeln!(
                     s,
                     "match     unavailable: {}; the verdict stands on the evidence alone",
-                    self.unavailable.as_deref().unwrap_or("no library")
+                    self.view.unavailable.as_deref().unwrap_or("no library")
                 );
             }
         }

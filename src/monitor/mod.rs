@@ -361,8 +361,7 @@ impl Monitor {
                 analyzer: Analyzer::new(settings.clone()),
                 buf: vec![0.0; window],
                 library: library.clone(),
-                spectrum: Vec::new(),
-                power: Vec::new(),
+                raw_work: report::RawWork::default(),
                 kurtogram_every: cfg.analysis.kurtogram_every.max(1),
             };
             workers.push(
@@ -539,8 +538,7 @@ struct Worker {
     /// The signature library, or why there is none.
     library: LibrarySlot,
     /// Work space of the raw spectrum view.
-    spectrum: Vec<rustfft::num_complex::Complex32>,
-    power: Vec<f32>,
+    raw_work: report::RawWork,
     kurtogram_every: u32,
 }
 
@@ -619,10 +617,7 @@ impl Worker {
             source
         };
         let raw = match self.analyzer.last_whitened() {
-            Some(w) => {
-                w.hann_power_into(&mut self.spectrum, &mut self.power);
-                report::raw_view_from_power(&self.power, w.df_hz())
-            }
+            Some(w) => report::raw_view_of(w, &mut self.raw_work),
             None => report::raw_view(&[], fs / self.buf.len() as f64),
         };
         let envelope = r.chosen_band().map(|b| report::envelope_view(&b.ses));

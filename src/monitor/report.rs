@@ -3,7 +3,7 @@
 
 use crate::bearing::{DefectFrequencies, Family};
 use crate::diagnosis::{FaultClass, LineKind, Report};
-use crate::dsp::EnvelopeSpectrum;
+use crate::dsp::{EnvelopeSpectrum, Whitened};
 use crate::signatures::{Library, Match};
 use serde::Serialize;
 
@@ -171,18 +171,24 @@ impl MatchView {
         }
     }
 
-    /// The match of `report` (of a channel watching `bearing`) against `library`.
+    /// The match of `report` (of a channel watching `bearing`) against `library`, or why
+    /// there is none.
+    pub fn matched(library: &Library, bearing: &str, report: &Report) -> MatchView {
+        match library.match_report(bearing, report) {
+            Ok(m) => MatchView {
+                available: true,
+                unavailable: None,
+                result: Some(m),
+            },
+            Err(e) => MatchView::unavailable(format!("{bearing}: {e}")),
+        }
+    }
+
+    /// As [`MatchView::matched`], with a library that may have failed to load.
     pub fn of(library: &Result<Library, String>, bearing: &str, report: &Report) -> MatchView {
         match library {
             Err(reason) => MatchView::unavailable(reason.clone()),
-            Ok(lib) => match lib.match_report(bearing, report) {
-                Ok(m) => MatchView {
-                    available: true,
-                    unavailable: None,
-                    result: Some(m),
-                },
-                Err(e) => MatchView::unavailable(format!("{bearing}: {e}")),
-            },
+            Ok(lib) => MatchView::matched(lib, bearing, report),
         }
     }
 }
@@ -236,11 +242,19 @@ pub fn raw_view(amplitude: &[f32], df_hz: f64) -> SpectrumView {
     }
 }
 
-/// The raw spectrum view from a one-sided power spectrum (amplitude squared): the
-/// peak-hold is taken on the power and the root of each kept value (the same points as
-/// [`raw_view`] of the amplitude, since the root is monotonic).
-pub fn raw_view_from_power(power: &[f32], df_hz: f64) -> SpectrumView {
-    let mut v = raw_view(power, df_hz);
+/// Work space of [`raw_view_of`], kept between windows.
+#[derive(Debug, Default)]
+pub struct RawWork {
+    spectrum: Vec<rustfft::num_complex::Complex32>,
+    power: Vec<f32>,
+}
+
+/// The raw spectrum view of a whitened block: its Hann power spectrum, peak-held, and
+/// the root of each kept value (the same points as [`raw_view`] of the amplitude, since
+/// the root is monotonic), formed in `work` without allocating a full spectrum.
+pub fn raw_view_of(w: &Whitened, work: &mut RawWork) -> SpectrumView {
+    w.hann_power_into(&mut work.spectrum, &mut work.power);
+    let mut v = raw_view(&work.power, w.df_hz());
     for x in &mut v.values {
         *x = x.sqrt();
     }

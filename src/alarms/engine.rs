@@ -17,7 +17,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -25,6 +25,10 @@ use tracing::{info, warn};
 
 /// Reports waiting for the engine before new ones are dropped.
 pub const QUEUE: usize = 4096;
+
+/// The engine's rest between two batches of requests: reports queue meanwhile (at 1000
+/// channels about 30 of them), and an acknowledgement waits at most this much longer.
+const BATCH_PAUSE: Duration = Duration::from_millis(20);
 
 /// One alarm as the API shows it.
 #[derive(Debug, Clone, Serialize)]
@@ -341,23 +345,37 @@ impl Engine {
     fn run(&mut self, rx: &Receiver<Request>) {
         self.rejected_seen = vec![0; self.channels.len()];
         let mut last_tick = Instant::now();
-        loop {
-            match rx.recv_timeout(Duration::from_millis(250)) {
-                Ok(Request::Report(_, latest)) => self.on_report(&latest),
-                Ok(Request::Ack(id, who, reply)) => {
-                    let _ = reply.send(self.ack(id, &who));
+        'run: loop {
+            // Wait for one request, then take whatever else has queued, then rest a
+            // moment: the analysis threads hand their reports over without waking this
+            // thread for each one (a wake-up per report cost them more than the rules).
+            let mut next = match rx.recv_timeout(Duration::from_millis(250)) {
+                Ok(r) => Some(r),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => break 'run,
+            };
+            while let Some(request) = next.take() {
+                match request {
+                    Request::Report(_, latest) => self.on_report(&latest),
+                    Request::Ack(id, who, reply) => {
+                        let _ = reply.send(self.ack(id, &who));
+                    }
+                    Request::ResetBaseline(ci, who, reply) => {
+                        let _ = reply.send(self.reset(ci, &who));
+                    }
                 }
-                Ok(Request::ResetBaseline(ci, who, reply)) => {
-                    let _ = reply.send(self.reset(ci, &who));
-                }
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
+                next = match rx.try_recv() {
+                    Ok(r) => Some(r),
+                    Err(TryRecvError::Empty) => None,
+                    Err(TryRecvError::Disconnected) => break 'run,
+                };
             }
             if last_tick.elapsed() >= Duration::from_secs(1) {
                 last_tick = Instant::now();
                 self.tick();
             }
             self.flush();
+            std::thread::sleep(BATCH_PAUSE);
         }
         self.flush();
     }

@@ -15,6 +15,8 @@ use prometheus::{
     Encoder, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGaugeVec, Opts,
     Registry, TextEncoder,
 };
+use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 /// Classes exported by `rotorwatch_verdict_class`.
@@ -77,6 +79,27 @@ pub struct Metrics {
     outbox_dead: prometheus::IntGauge,
     outbox_oldest: prometheus::Gauge,
     alarm_dropped: IntCounter,
+    /// Each channel's series of the per-report metrics, looked up once: a report then
+    /// sets them without hashing its labels two dozen times.
+    per_channel: Arc<std::sync::Mutex<HashMap<String, Arc<ChannelSeries>>>>,
+}
+
+/// The series one report sets (the match similarities excepted: those are removed while
+/// no library serves the channel, so they are looked up each time).
+#[derive(Debug)]
+struct ChannelSeries {
+    accel_rms: prometheus::Gauge,
+    accel_peak: prometheus::Gauge,
+    crest: prometheus::Gauge,
+    kurtosis: prometheus::Gauge,
+    velocity_rms: prometheus::Gauge,
+    shaft_speed: prometheus::Gauge,
+    verdict_score: prometheus::Gauge,
+    last_report: prometheus::Gauge,
+    match_available: prometheus::IntGauge,
+    windows: IntCounter,
+    verdict: Vec<(FaultClass, prometheus::IntGauge)>,
+    lines: Vec<(Family, prometheus::Gauge, prometheus::Gauge)>,
 }
 
 fn gauge(r: &Registry, name: &str, help: &str, labels: &[&str]) -> GaugeVec {
@@ -353,6 +376,7 @@ impl Metrics {
                 c
             },
             registry: r,
+            per_channel: Default::default(),
         };
         let info = IntGaugeVec::new(
             Opts::new("rotorwatch_build_info", "Version of the running daemon."),
@@ -485,33 +509,68 @@ impl Default for Metrics {
     }
 }
 
+impl Metrics {
+    fn series_of(&self, c: &Channel) -> Arc<ChannelSeries> {
+        let mut map = self.per_channel.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(s) = map.get(&c.id) {
+            return s.clone();
+        }
+        let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
+        let s = Arc::new(ChannelSeries {
+            accel_rms: self.accel_rms.with_label_values(&l),
+            accel_peak: self.accel_peak.with_label_values(&l),
+            crest: self.crest.with_label_values(&l),
+            kurtosis: self.kurtosis.with_label_values(&l),
+            velocity_rms: self.velocity_rms.with_label_values(&l),
+            shaft_speed: self.shaft_speed.with_label_values(&l),
+            verdict_score: self.verdict_score.with_label_values(&l),
+            last_report: self.last_report.with_label_values(&l),
+            match_available: self.match_available.with_label_values(&l),
+            windows: self.windows.with_label_values(&l),
+            verdict: CLASSES
+                .iter()
+                .map(|&class| {
+                    let g = self
+                        .verdict
+                        .with_label_values(&[l[0], l[1], l[2], class.id()]);
+                    (class, g)
+                })
+                .collect(),
+            lines: Family::ALL
+                .iter()
+                .map(|&f| {
+                    let d = [l[0], l[1], l[2], family_id(f)];
+                    (
+                        f,
+                        self.line_snr.with_label_values(&d),
+                        self.line_evidence.with_label_values(&d),
+                    )
+                })
+                .collect(),
+        });
+        map.insert(c.id.clone(), s.clone());
+        s
+    }
+}
+
 impl ReportSink for Metrics {
     fn report(&self, c: &Channel, latest: &std::sync::Arc<Latest>) {
         let r = &latest.report;
-        let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
-        self.accel_rms.with_label_values(&l).set(r.stats.rms_mps2);
-        self.accel_peak.with_label_values(&l).set(r.stats.peak_mps2);
-        self.crest.with_label_values(&l).set(r.stats.crest_factor);
-        self.kurtosis.with_label_values(&l).set(r.stats.kurtosis);
-        self.velocity_rms
-            .with_label_values(&l)
-            .set(r.stats.velocity_rms_mps);
-        self.shaft_speed.with_label_values(&l).set(r.shaft_hz);
-        self.verdict_score
-            .with_label_values(&l)
-            .set(r.verdict.score);
-        self.last_report
-            .with_label_values(&l)
-            .set(r.time_unix_ms as f64 / 1e3);
-        for class in CLASSES {
-            self.verdict
-                .with_label_values(&[l[0], l[1], l[2], class.id()])
-                .set(i64::from(class == r.verdict.class));
+        let s = self.series_of(c);
+        s.accel_rms.set(r.stats.rms_mps2);
+        s.accel_peak.set(r.stats.peak_mps2);
+        s.crest.set(r.stats.crest_factor);
+        s.kurtosis.set(r.stats.kurtosis);
+        s.velocity_rms.set(r.stats.velocity_rms_mps);
+        s.shaft_speed.set(r.shaft_hz);
+        s.verdict_score.set(r.verdict.score);
+        s.last_report.set(r.time_unix_ms as f64 / 1e3);
+        for (class, g) in &s.verdict {
+            g.set(i64::from(*class == r.verdict.class));
         }
         let m = &r.signature_match;
-        self.match_available
-            .with_label_values(&l)
-            .set(i64::from(m.available));
+        s.match_available.set(i64::from(m.available));
+        let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
         match &m.result {
             Some(found) => {
                 for cs in &found.classes {
@@ -528,13 +587,12 @@ impl ReportSink for Metrics {
                 }
             }
         }
-        for f in Family::ALL {
-            let d = [l[0], l[1], l[2], family_id(f)];
-            let (snr, ev) = fundamental_line(latest, f);
-            self.line_snr.with_label_values(&d).set(snr);
-            self.line_evidence.with_label_values(&d).set(ev);
+        for (f, snr_g, ev_g) in &s.lines {
+            let (snr, ev) = fundamental_line(latest, *f);
+            snr_g.set(snr);
+            ev_g.set(ev);
         }
-        self.windows.with_label_values(&l).inc();
+        s.windows.inc();
         self.processing.observe(r.processing_ms / 1e3);
         self.latency.observe(r.latency_ms / 1e3);
     }

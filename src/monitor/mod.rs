@@ -96,6 +96,9 @@ pub struct Channel {
     pending: AtomicBool,
     /// The kurtogram kept between windows, and windows since it was computed.
     work: Mutex<(Option<Kurtogram>, u32)>,
+    /// Where in the kurtogram's refresh cycle this channel starts: the channels refresh
+    /// in different hops, so that no hop carries every channel's kurtogram at once.
+    kurtogram_phase: u32,
 }
 
 impl Channel {
@@ -331,6 +334,7 @@ impl Monitor {
                 next_due: AtomicU64::new(window as u64 + phase),
                 pending: AtomicBool::new(false),
                 work: Mutex::new((None, 0)),
+                kurtogram_phase: channels.len() as u32,
             }));
         }
         let channels = Arc::new(channels);
@@ -608,7 +612,15 @@ impl Worker {
         if reused {
             work.1 += 1;
         } else {
-            *work = (r.kurtogram.clone(), 1);
+            // The first kurtogram of a channel is kept for a share of the cycle that
+            // depends on the channel, the later ones for the whole cycle: refreshes are
+            // spread evenly over the hops (a kurtogram window costs about three others).
+            let age = if work.0.is_none() {
+                1 + c.kurtogram_phase % self.kurtogram_every
+            } else {
+                1
+            };
+            *work = (r.kurtogram.clone(), age);
         }
         drop(work);
         let source = if source == "estimated" && r.speed_note.contains("nominal used") {

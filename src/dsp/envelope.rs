@@ -338,8 +338,9 @@ pub struct SesScratch {
     e: Vec<f32>,
     seg: Vec<f32>,
     spec: Vec<Complex32>,
-    /// Hann windows by length (an analysis uses two or three lengths, over and over).
-    windows: Vec<Vec<f32>>,
+    /// Hann windows by length (an analysis uses two or three lengths, over and over),
+    /// each with its power Σw².
+    windows: Vec<(Vec<f32>, f64)>,
 }
 
 /// The squared envelope spectrum of `band` of the whitened block `w`, with a bin spacing
@@ -369,14 +370,16 @@ pub fn ses(
     let seg_len = want.next_power_of_two().min(prev_pow2(m)).max(4);
     let hop = seg_len / 2;
     let segments = (m - seg_len) / hop + 1;
-    let wi = match sc.windows.iter().position(|w| w.len() == seg_len) {
+    let wi = match sc.windows.iter().position(|w| w.0.len() == seg_len) {
         Some(i) => i,
         None => {
-            sc.windows.push(hann(seg_len));
+            let w = hann(seg_len);
+            let power = w.iter().map(|&v| f64::from(v).powi(2)).sum();
+            sc.windows.push((w, power));
             sc.windows.len() - 1
         }
     };
-    let win = &sc.windows[wi];
+    let (win, win_power) = (&sc.windows[wi].0, sc.windows[wi].1);
     sc.seg.resize(seg_len, 0.0);
     sc.spec.resize(seg_len / 2 + 1, Complex32::new(0.0, 0.0));
     let mut power = vec![0.0f32; seg_len / 2 + 1];
@@ -395,7 +398,6 @@ pub fn ses(
             *p += c.norm_sqr();
         }
     }
-    let win_power: f64 = win.iter().map(|&v| f64::from(v).powi(2)).sum();
     let norm = 1.0 / (segments as f64 * win_power * total_mean * total_mean).max(f64::MIN_POSITIVE);
     let k = segments as f64;
     EnvelopeSpectrum {

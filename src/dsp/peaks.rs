@@ -76,8 +76,7 @@ pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usi
     for &k in &candidates {
         let lo = k.saturating_sub(floor_bins);
         let hi = (k + floor_bins).min(y.len() - 1);
-        let floor = median(&y[lo..=hi], &mut scratch);
-        if f64::from(y[k]) >= min_ratio * f64::from(floor) {
+        if clears_median(&y[lo..=hi], y[k], min_ratio, &mut scratch) {
             out.push(interpolate(y, k));
             if out.len() == max_count {
                 break;
@@ -86,6 +85,26 @@ pub fn local_maxima(y: &[f32], min_ratio: f64, floor_bins: usize, max_count: usi
     }
     out.sort_by(|a, b| b.height.total_cmp(&a.height));
     out
+}
+
+/// Whether `peak >= ratio · median(window)` (the upper median, as [`median`]), without
+/// forming the median: the median clears the bar exactly when more than half of the
+/// window does, because "ratio · v ≤ peak" holds for every value below one that it holds
+/// for. One counting pass instead of a selection; the selection remains for what the
+/// count cannot order (NaN, a ratio that is not positive).
+fn clears_median(window: &[f32], peak: f32, ratio: f64, scratch: &mut Vec<f32>) -> bool {
+    if window.is_empty() {
+        return f64::from(peak) >= 0.0;
+    }
+    if ratio.is_nan() || ratio <= 0.0 || window.iter().any(|v| v.is_nan()) {
+        return f64::from(peak) >= ratio * f64::from(median(window, scratch));
+    }
+    let bar = f64::from(peak);
+    let below = window
+        .iter()
+        .filter(|&&v| ratio * f64::from(v) <= bar)
+        .count();
+    below > window.len() / 2
 }
 
 /// Median of `y` (upper median for an even count), using `scratch` to avoid allocating
@@ -127,6 +146,28 @@ mod tests {
             assert!((p.position - f0).abs() < 0.1, "{f0}: {}", p.position);
             // Hann scalloping is at most 1.42 dB; interpolation recovers most of it.
             assert!(p.height > 0.88 && p.height < 1.02, "{}", p.height);
+        }
+    }
+
+    #[test]
+    fn the_median_bar_is_cleared_exactly_when_the_median_is() {
+        let mut rng = crate::dsp::test_util::Lcg::new(17);
+        let mut s = Vec::new();
+        for trial in 0..2000 {
+            let n = 1 + trial % 90;
+            // Coarse values, so that ties with the bar and with each other happen.
+            let w: Vec<f32> = (0..n)
+                .map(|_| (rng.uniform() * 8.0).floor() as f32)
+                .collect();
+            let peak = (rng.uniform() * 30.0).floor() as f32;
+            for ratio in [3.0, 1.0, 0.5, 0.0, -1.0] {
+                let direct = f64::from(peak) >= ratio * f64::from(median(&w, &mut s));
+                assert_eq!(
+                    clears_median(&w, peak, ratio, &mut s),
+                    direct,
+                    "{w:?} peak {peak} ratio {ratio}"
+                );
+            }
         }
     }
 

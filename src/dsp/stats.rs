@@ -30,25 +30,19 @@ fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
         let lanes = block.chunks_exact(8);
         let rest = lanes.remainder();
         for c in lanes {
+            // Selects stored unconditionally: they vectorise to max/min instructions, a
+            // conditional store per lane does not.
             for j in 0..8 {
                 let v = c[j];
                 acc[j] += v;
-                if v > his[j] {
-                    his[j] = v;
-                }
-                if v < los[j] {
-                    los[j] = v;
-                }
+                his[j] = if v > his[j] { v } else { his[j] };
+                los[j] = if v < los[j] { v } else { los[j] };
             }
         }
         for &v in rest {
             acc[0] += v;
-            if v > his[0] {
-                his[0] = v;
-            }
-            if v < los[0] {
-                los[0] = v;
-            }
+            his[0] = if v > his[0] { v } else { his[0] };
+            los[0] = if v < los[0] { v } else { los[0] };
         }
         sum += acc.iter().map(|&v| f64::from(v)).sum::<f64>();
     }
@@ -61,27 +55,21 @@ fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
 /// that a lane's rounding stays near 1e-5 relative, long enough to vectorise.
 const BLOCK: usize = 512;
 
-/// Σ(x − mean)², Σ(x − mean)⁴ and the counts of samples equal to `hi` and to `lo`, in
-/// one pass: eight `f32` lanes per block of [`BLOCK`] samples, the block sums added in
-/// `f64`.
+/// Σ(x − mean)², Σ(x − mean)⁴ (eight `f32` lanes per block of [`BLOCK`] samples, the
+/// block sums added in `f64`) and the counts of samples equal to `hi` and to `lo`.
 fn moments_about(x: &[f32], mean: f64, hi: f32, lo: f32) -> (f64, f64, usize, usize) {
     let m = mean as f32;
     let (mut s2, mut s4) = (0.0f64, 0.0f64);
-    let (mut at_hi, mut at_lo) = (0usize, 0usize);
     for block in x.chunks(BLOCK) {
         let (mut a2, mut a4) = ([0.0f32; 8], [0.0f32; 8]);
-        let (mut h, mut l) = ([0u32; 8], [0u32; 8]);
         let lanes = block.chunks_exact(8);
         let rest = lanes.remainder();
         for c in lanes {
             for j in 0..8 {
-                let v = c[j];
-                let d = v - m;
+                let d = c[j] - m;
                 let d2 = d * d;
                 a2[j] += d2;
                 a4[j] += d2 * d2;
-                h[j] += u32::from(v == hi);
-                l[j] += u32::from(v == lo);
             }
         }
         for &v in rest {
@@ -89,14 +77,14 @@ fn moments_about(x: &[f32], mean: f64, hi: f32, lo: f32) -> (f64, f64, usize, us
             let d2 = d * d;
             a2[0] += d2;
             a4[0] += d2 * d2;
-            h[0] += u32::from(v == hi);
-            l[0] += u32::from(v == lo);
         }
         s2 += a2.iter().map(|&v| f64::from(v)).sum::<f64>();
         s4 += a4.iter().map(|&v| f64::from(v)).sum::<f64>();
-        at_hi += h.iter().sum::<u32>() as usize;
-        at_lo += l.iter().sum::<u32>() as usize;
     }
+    // The counts in passes of their own: folded into the loop above they kept it from
+    // vectorising (it ran at a third of the speed).
+    let at_hi = x.iter().filter(|&&v| v == hi).count();
+    let at_lo = x.iter().filter(|&&v| v == lo).count();
     (s2, s4, at_hi, at_lo)
 }
 

@@ -172,6 +172,16 @@ fn bench(c: &mut Criterion) {
     let log = transforms_of(&mut analyzer, |a| {
         a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k))
     });
+    c.bench_function(
+        "time-domain statistics of one window (65536 samples)",
+        |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&dx)))),
+    );
+    let mut lcg = Lcg::new(3);
+    let noise: Vec<f32> = (0..dx.len()).map(|_| lcg.normal() as f32).collect();
+    c.bench_function(
+        "time-domain statistics of white noise (65536 samples)",
+        |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&noise)))),
+    );
     let mut group = c.benchmark_group("daemon window 65536 at 25.6 kHz, kurtogram reused");
     let mut raw_work = RawWork::default();
     group.bench_function("analysis and served views", |b| {

@@ -11,81 +11,25 @@ use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
 use serde_json::Value;
 use std::collections::{HashMap, HashSet};
 use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-const BIN: &str = env!("CARGO_BIN_EXE_rotorwatch");
+mod stack;
+
+use stack::{BIN, free_port, request, unique, wait_until};
+
 const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
 const TOKEN: &str = "ack-token-0123456789";
 const BASELINE_ONLY: &str = "baseline-token-0123456789";
 const FS: f64 = 12_000.0;
 const N: usize = 1024;
 
-fn unique(what: &str) -> String {
-    static K: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "test-{what}-{}-{}",
-        std::process::id(),
-        K.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// One HTTP/1.1 request: (status, body).
-fn request(
-    port: u16,
-    method: &str,
-    path: &str,
-    headers: &[(&str, &str)],
-    body: &[u8],
-) -> Option<(u16, String)> {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    s.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
-    let mut head = format!(
-        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nContent-Length: {}\r\n",
-        body.len()
-    );
-    for (k, v) in headers {
-        head.push_str(&format!("{k}: {v}\r\n"));
-    }
-    head.push_str("\r\n");
-    s.write_all(head.as_bytes()).ok()?;
-    s.write_all(body).ok()?;
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).ok()?;
-    let text = String::from_utf8_lossy(&buf).into_owned();
-    let (h, b) = text.split_once("\r\n\r\n")?;
-    Some((h.split_whitespace().nth(1)?.parse().ok()?, b.to_string()))
-}
-
 fn get_json(port: u16, path: &str) -> (u16, Value) {
-    let (s, b) = request(port, "GET", path, &[], b"").unwrap_or_else(|| panic!("GET {path}"));
-    (
-        s,
-        serde_json::from_str(&b).unwrap_or_else(|e| panic!("{path}: {e}: {b}")),
-    )
-}
-
-fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !ok() {
-        assert!(
-            t0.elapsed() < timeout,
-            "timed out after {timeout:?} waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(25));
-    }
+    stack::must_get_json(port, path)
 }
 
 struct Daemon {

@@ -1,6 +1,7 @@
-//! What the deployment and viewer tests share: the external programs they need, a
-//! `rotorwatch serve --demo` child process on a free loopback port, and a plain HTTP/1.1
-//! client (the tests need no HTTP crate for a few GETs on loopback).
+//! What the daemon's process tests share (serve, alarms, deployment, viewer): the
+//! external programs they need, a `rotorwatch serve --demo` child process on a free
+//! loopback port, unique names and ports, polling, and a plain HTTP/1.1 client (the tests
+//! need no HTTP crate for a few requests on loopback).
 
 #![allow(dead_code)]
 
@@ -68,13 +69,30 @@ pub fn unique(what: &str) -> String {
 
 /// One HTTP/1.1 request on loopback: (status, body). `None` when nothing answers.
 pub fn http(method: &str, port: u16, path: &str) -> Option<(u16, String)> {
+    request(port, method, path, &[], b"")
+}
+
+/// One HTTP/1.1 request on loopback with headers and a body: (status, body, with a
+/// chunked body's framing undone). `None` when nothing answers.
+pub fn request(
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> Option<(u16, String)> {
     let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(20))).ok()?;
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\nContent-Length: 0\r\n\r\n"
-    )
-    .ok()?;
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str("\r\n");
+    s.write_all(head.as_bytes()).ok()?;
+    s.write_all(body).ok()?;
     let mut buf = Vec::new();
     s.read_to_end(&mut buf).ok()?;
     let text = String::from_utf8_lossy(&buf).into_owned();
@@ -99,6 +117,25 @@ pub fn http(method: &str, port: u16, path: &str) -> Option<(u16, String)> {
         body.to_string()
     };
     Some((status, body))
+}
+
+/// A GET whose body must be JSON: (status, value); panics, naming the path, otherwise.
+pub fn must_get_json(port: u16, path: &str) -> (u16, Value) {
+    let (status, body) = http("GET", port, path).unwrap_or_else(|| panic!("GET {path} failed"));
+    let v = serde_json::from_str(&body).unwrap_or_else(|e| panic!("GET {path}: {e}: {body}"));
+    (status, v)
+}
+
+/// Polls `ok` every 20 ms until it holds, or panics with `what` after `timeout`.
+pub fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ok() {
+        assert!(
+            t0.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// A GET whose body is JSON.

@@ -95,24 +95,12 @@ pub fn robust_sk(z: &[Complex32], sks: &mut Vec<f64>) -> f64 {
 }
 
 fn sk_of(z: &[Complex32]) -> f64 {
-    // Σp and Σp² in four independent f64 lanes: one running sum waits on its own
-    // latency at every sample, four keep the adder busy.
-    let (mut s2, mut s4) = ([0.0f64; 4], [0.0f64; 4]);
-    let quads = z.chunks_exact(4);
-    let rest = quads.remainder();
-    for q in quads {
-        for j in 0..4 {
-            let p = f64::from(q[j].norm_sqr());
-            s2[j] += p;
-            s4[j] += p * p;
-        }
-    }
-    for c in rest {
+    let (mut s2, mut s4) = (0.0f64, 0.0f64);
+    for c in z {
         let p = f64::from(c.norm_sqr());
-        s2[0] += p;
-        s4[0] += p * p;
+        s2 += p;
+        s4 += p * p;
     }
-    let (s2, s4) = (s2.iter().sum::<f64>(), s4.iter().sum::<f64>());
     if s2 > 0.0 {
         z.len() as f64 * s4 / (s2 * s2) - 2.0
     } else {

@@ -30,8 +30,6 @@ fn mean_and_range(x: &[f32]) -> (f64, f32, f32) {
         let lanes = block.chunks_exact(8);
         let rest = lanes.remainder();
         for c in lanes {
-            // Selects stored unconditionally: they vectorise to max/min instructions, a
-            // conditional store per lane does not.
             for j in 0..8 {
                 let v = c[j];
                 acc[j] += v;
@@ -82,7 +80,8 @@ fn moments_about(x: &[f32], mean: f64, hi: f32, lo: f32) -> (f64, f64, usize, us
         s4 += a4.iter().map(|&v| f64::from(v)).sum::<f64>();
     }
     // The counts in passes of their own: folded into the loop above they kept it from
-    // vectorising (it ran at a third of the speed).
+    // vectorising (the statistics of 65,536 samples took 115 µs with them, 73–85 µs
+    // without).
     let at_hi = x.iter().filter(|&&v| v == hi).count();
     let at_lo = x.iter().filter(|&&v| v == lo).count();
     (s2, s4, at_hi, at_lo)

@@ -672,9 +672,15 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
                 ""
             };
             let shared = if l.unique { "" } else { " (shared)" };
+            // A sideband counts only beside a carrier that can carry it.
+            let orphan = if l.carrier_found || l.evidence < r.line_threshold {
+                ""
+            } else {
+                " (not its carrier's: carrier absent or far weaker)"
+            };
             let _ = writeln!(
                 s,
-                "          {:<12} {:>9.2} {:>9.2} {:>7.1} {:>8.1}  {mark}{shared}",
+                "          {:<12} {:>9.2} {:>9.2} {:>7.1} {:>8.1}  {mark}{shared}{orphan}",
                 l.label, l.expected_hz, l.found_hz, l.snr_db, l.evidence
             );
         }

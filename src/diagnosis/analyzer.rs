@@ -561,6 +561,7 @@ fn unexplained(report: &Report, bi: usize, comb: &[f64], peak_threshold: f64) ->
             let on_shaft = (p.hz - k * fr).abs() <= near(df, p.hz);
             let on_line = b.lines.iter().any(|l| {
                 l.testable
+                    && l.carrier_found
                     && l.evidence >= report.line_threshold
                     && (l.found_hz - p.hz).abs() <= near(df, p.hz)
             });
@@ -702,7 +703,7 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         let best_line = b
             .lines
             .iter()
-            .filter(|l| l.class == top.class && l.testable)
+            .filter(|l| l.class == top.class && l.testable && l.carrier_found)
             .map(|l| l.evidence)
             .fold(0.0, f64::max);
         if let Some(p) = strays.first().filter(|p| p.evidence > best_line) {

@@ -202,8 +202,9 @@ pub struct LineCheck {
     /// False when the line lies outside what the spectrum can resolve (too close to 0 Hz
     /// or beyond the band's envelope range); such a line carries no evidence.
     pub testable: bool,
-    /// For a sideband: whether its carrier was found. A sideband without its carrier
-    /// proves nothing by itself and does not count.
+    /// For a sideband: whether its carrier was found, and at a strength that can carry
+    /// it (a modulation sideband is not far stronger than its carrier). A sideband
+    /// without such a carrier proves nothing by itself and does not count.
     pub carrier_found: bool,
 }
 
@@ -215,6 +216,16 @@ pub struct SearchSettings {
     /// Harmonics tested per family.
     pub harmonics: u32,
 }
+
+/// How far (dB) a sideband may stand above its carrier and still be taken as its
+/// modulation sideband. The envelope of a defect modulated by the load zone or the cage
+/// is the impulse series times a non-negative modulation m(t) ≥ 0, so the line at
+/// carrier ± j·modulation has the carrier's amplitude times the j-th Fourier coefficient
+/// of m, which is never larger than its mean (the carrier's factor). The allowance
+/// covers noise and the two local floors differing; a sideband 10 dB over its carrier
+/// is another source's line that happens to sit there (another bearing's defect line,
+/// for one).
+const SIDEBAND_EXCESS_DB: f64 = 6.0;
 
 /// Evidence at which a fundamental is taken as found, so that its harmonics and
 /// sidebands are looked for where it actually is rather than where the kinematics put it.
@@ -228,6 +239,7 @@ type FamilyPlan = (Family, FaultClass, u32, Option<(Option<Family>, f64)>);
 #[derive(Clone, Copy)]
 struct Found {
     found_hz: f64,
+    snr_db: f64,
     evidence: f64,
 }
 
@@ -332,6 +344,7 @@ pub fn check_lines(
         });
         Found {
             found_hz: w.found_hz,
+            snr_db: w.snr_db,
             evidence: w.evidence,
         }
     };
@@ -388,7 +401,7 @@ pub fn check_lines(
                     } else {
                         (centre + f64::from(side) * mod_hz, tol)
                     };
-                    push(
+                    let sb = push(
                         &mut out,
                         LineKind::Sideband {
                             family,
@@ -403,6 +416,13 @@ pub fn check_lines(
                         carrier_found,
                         scratch,
                     );
+                    // A modulation sideband is no stronger than its carrier: a line far
+                    // above the carrier is another source that happens to sit there.
+                    if sb.snr_db > carrier.snr_db + SIDEBAND_EXCESS_DB
+                        && let Some(l) = out.last_mut()
+                    {
+                        l.carrier_found = false;
+                    }
                 }
             }
         }
@@ -568,6 +588,43 @@ mod tests {
         }
         let bpfo = checks.iter().find(|l| l.label == "BPFO").unwrap();
         assert!(bpfo.evidence < 3.0, "BPFO {}", bpfo.evidence);
+    }
+
+    #[test]
+    fn a_sideband_far_stronger_than_its_carrier_is_not_its_sideband() {
+        let b = crate::bearing::Catalogue::builtin();
+        let f = b.get("cwru-6205").unwrap().frequencies_at_rpm(1797.0);
+        let two_bsf = 2.0 * f.bsf_hz;
+        // A weak 2xBSF with a line at 2xBSF − FTF forty times stronger (another source's
+        // line that sits there), and a true modulation at 2x2xBSF: carrier 30, sidebands 12.
+        let lines = [
+            (two_bsf, 4.0),
+            (two_bsf - f.ftf_hz, 160.0),
+            (2.0 * two_bsf, 30.0),
+            (2.0 * two_bsf - f.ftf_hz, 12.0),
+            (2.0 * two_bsf + f.ftf_hz, 12.0),
+        ];
+        let ses = spectrum_with_lines(0.73, 4000, &lines);
+        let s = SearchSettings {
+            slip: 0.02,
+            harmonics: 3,
+        };
+        let checks = check_lines(&ses, &f, &s, &mut Vec::new());
+        let get = |label: &str| checks.iter().find(|l| l.label == label).unwrap();
+        let carrier = get("2xBSF");
+        assert!(carrier.evidence >= ANCHOR_EVIDENCE, "{}", carrier.evidence);
+        let stray = get("2xBSF-FTF");
+        assert!(
+            stray.snr_db > carrier.snr_db + SIDEBAND_EXCESS_DB && stray.evidence > 50.0,
+            "{} dB over {} dB",
+            stray.snr_db,
+            carrier.snr_db
+        );
+        assert!(!stray.carrier_found);
+        for label in ["2x2xBSF-FTF", "2x2xBSF+FTF"] {
+            let l = get(label);
+            assert!(l.carrier_found && l.evidence > 10.0, "{label}: {l:?}");
+        }
     }
 
     #[test]

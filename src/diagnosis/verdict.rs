@@ -162,10 +162,13 @@ pub fn score_class(
 /// The frequencies a class's fault explains in an envelope spectrum: its carriers where
 /// they were found (or expected), each with modulation sidebands at ±1…±4 times the shaft
 /// speed (an impulsive modulation, such as looseness adds, makes many) and ±1, ±2 times
-/// FTF, and its sidebands where they were found.
+/// FTF, and its sidebands where they were found beside a carrier that carries them.
 pub fn comb_of(class: FaultClass, lines: &[LineCheck], shaft_hz: f64, ftf_hz: f64) -> Vec<f64> {
     let mut out = Vec::new();
-    for l in lines.iter().filter(|l| l.class == class && l.testable) {
+    for l in lines
+        .iter()
+        .filter(|l| l.class == class && l.testable && l.carrier_found)
+    {
         out.push(l.found_hz);
         if let LineKind::Harmonic { .. } = l.kind {
             for k in 1..=4 {

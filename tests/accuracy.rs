@@ -217,6 +217,56 @@ fn cwru_and_mfpt_records_under_one_rule() {
     );
 }
 
+/// The fan-end channel of the drive-end fault records, analysed as the fan-end bearing
+/// (the 6203, which is healthy in these records): what it shows is the other bearing's
+/// fault and the shaft. The 6203's defect orders lie near whole numbers and near the
+/// 6205's lines (its BSF 1.994x and 2xBSF 3.988x on the 2x and 4x shaft lines, its
+/// 2xBSF − FTF at 3.607x beside the 6205's BPFO at 3.585x), so this is where a rule that
+/// takes a shaft line or another bearing's line for this bearing's shows itself. A race
+/// defect of the 6203 is always wrong here; a ball verdict is tolerated only on the ball
+/// records, whose cage modulation (0.398x) falls within the low-frequency resolution of
+/// the 6203's FTF (0.381x).
+#[test]
+fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect() {
+    let Some(cwru) = data("cwru") else {
+        return;
+    };
+    let mut analyzer = Analyzer::new(Settings::default());
+    let mut t = Tally::default();
+    let mut ball_on_other = Vec::new();
+    for row in manifest(&cwru) {
+        if !row["channels"].split(';').any(|c| c.trim() == "FE") || !row["dataset"].contains("DE") {
+            continue;
+        }
+        let r = analyse(
+            &mut analyzer,
+            &cwru.join(&row["file"]),
+            "FE",
+            num(&row, "fs_hz"),
+            num(&row, "rpm"),
+            "cwru-6203",
+            Some(12_000.0),
+        );
+        let seeded = truth(&row["fault"]);
+        if r.verdict.class == FaultClass::Ball && seeded != FaultClass::Ball {
+            ball_on_other.push(row["file"].clone());
+        }
+        t.add(&row["file"], seeded, &r);
+    }
+    t.print("CWRU fan-end channel, analysed as the fan-end 6203 (truth: the drive-end fault)");
+    let race: usize = t
+        .confusion
+        .iter()
+        .filter(|((_, v), _)| matches!(v, FaultClass::OuterRace | FaultClass::InnerRace))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(race, 0, "records read as a race defect of the healthy 6203");
+    assert!(
+        ball_on_other.is_empty(),
+        "non-ball records read as a ball defect of the healthy 6203: {ball_on_other:?}"
+    );
+}
+
 #[test]
 fn early_life_femto_records_read_healthy() {
     let Some(femto) = data("femto") else {

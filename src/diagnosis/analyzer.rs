@@ -529,16 +529,20 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
 }
 
 /// Whether a bearing line sits on a significant shaft harmonic, which then proves nothing
-/// about the bearing. The peak counts as the shaft's only when it lies nearer the
-/// harmonic than the bearing frequency: some bearings have defect orders close to whole
-/// numbers (the 6203: BPFO 3.05x, BPFI 4.95x), and their lines must not be lost to the
-/// shaft window that also reaches them.
+/// about the bearing. The peak counts as the shaft's when it lies nearer the harmonic
+/// than the bearing frequency: some bearings have defect orders close to whole numbers
+/// (the 6203: BPFO 3.05x, BPFI 4.95x), and their lines must not be lost to the shaft
+/// window that also reaches them. It counts as the shaft's too when the kinematics put
+/// the bearing line within a bin of the harmonic (the 6203: BSF 1.994x, 2xBSF 3.988x):
+/// no spectrum of this resolution tells the two apart, and which expectation the peak
+/// happens to lie nearer is then noise.
 fn on_shaft_harmonic(l: &LineCheck, lines: &[LineCheck], threshold: f64, df: f64) -> bool {
     lines.iter().any(|s| {
         s.class == FaultClass::Normal
             && s.evidence >= threshold
             && (l.found_hz - s.found_hz).abs() <= near(df, s.found_hz)
-            && (s.found_hz - s.expected_hz).abs() <= (s.found_hz - l.expected_hz).abs()
+            && ((s.found_hz - s.expected_hz).abs() <= (s.found_hz - l.expected_hz).abs()
+                || (s.expected_hz - l.expected_hz).abs() < df)
     })
 }
 
@@ -980,6 +984,35 @@ mod tests {
             &[near_bpfo.clone(), on],
             5.0,
             1.4
+        ));
+        // 6203 BSF at 1.994x: 0.18 Hz from 2x at 29.95 Hz, under a bin of 0.8 Hz. The
+        // peak may lie nearer BSF's expectation by chance; it is still the shaft's.
+        let bsf = line(
+            LineKind::Harmonic {
+                family: Family::Bsf,
+                h: 1,
+            },
+            FaultClass::Ball,
+            59.72,
+            59.70,
+        );
+        let two_x = line(LineKind::Shaft { h: 2 }, FaultClass::Normal, 59.90, 59.70);
+        assert!(on_shaft_harmonic(
+            &bsf,
+            &[bsf.clone(), two_x.clone()],
+            5.0,
+            0.8
+        ));
+        // Not when the shaft line is not significant.
+        let weak_two_x = LineCheck {
+            evidence: 2.0,
+            ..two_x
+        };
+        assert!(!on_shaft_harmonic(
+            &bsf,
+            &[bsf.clone(), weak_two_x],
+            5.0,
+            0.8
         ));
     }
 }

@@ -212,7 +212,7 @@ fn a_missing_corrupt_or_other_version_library_is_detected() {
     let other = tmp("other-version.json");
     std::fs::write(
         &other,
-        good.replacen("\"format_version\":1", "\"format_version\":7", 1),
+        good.replacen("\"format_version\":2", "\"format_version\":7", 1),
     )
     .unwrap();
     let e = Library::load(&other).unwrap_err();
@@ -221,7 +221,7 @@ fn a_missing_corrupt_or_other_version_library_is_detected() {
             e,
             LibraryError::OtherVersion {
                 found: 7,
-                expected: 1,
+                expected: 2,
                 ..
             }
         ),

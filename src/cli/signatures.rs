@@ -299,6 +299,7 @@ fn run_list(args: &LibraryArgs) -> Result<ExitCode> {
             path: String,
             format_version: u32,
             software_version: &'a str,
+            chain_revision: &'a str,
             created_unix_s: u64,
             parameter_hash: &'a str,
             model_source: &'a str,
@@ -309,6 +310,7 @@ fn run_list(args: &LibraryArgs) -> Result<ExitCode> {
             path: args.library.display().to_string(),
             format_version: f.format_version,
             software_version: &f.software_version,
+            chain_revision: &f.chain_revision,
             created_unix_s: f.created_unix_s,
             parameter_hash: &f.parameter_hash,
             model_source: &f.model_source,
@@ -347,8 +349,8 @@ fn list_text(path: &Path, f: &LibraryFile) -> String {
     let _ = writeln!(s, "library   {}", path.display());
     let _ = writeln!(
         s,
-        "format    {} version {}, built by rotorwatch {} at UNIX time {}",
-        f.format, f.format_version, f.software_version, f.created_unix_s
+        "format    {} version {}, built by rotorwatch {} (chain revision {}) at UNIX time {}",
+        f.format, f.format_version, f.software_version, f.chain_revision, f.created_unix_s
     );
     let _ = writeln!(
         s,

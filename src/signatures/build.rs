@@ -4,8 +4,8 @@
 //! library instead of being simulated again.
 
 use super::library::{
-    BearingSignatures, FORMAT_VERSION, Fnv, Library, SOFTWARE_VERSION, Signature, SignatureClass,
-    analysis_settings, orders_of, quantize,
+    BearingSignatures, CHAIN_REVISION, FORMAT_VERSION, Fnv, Library, SOFTWARE_VERSION, Signature,
+    SignatureClass, analysis_settings, orders_of, quantize,
 };
 use super::spec::LibrarySpec;
 use super::vector::evidence_of;
@@ -105,7 +105,8 @@ impl Job {
 /// The key of an entry: a hash of everything its record depends on — the model text,
 /// the simulation part of the spec (not the grid or the list of sizes, so a wider grid
 /// reuses the speeds it already has), the analysis settings, the bearing's geometry, the
-/// speed, class and size, and the software and format versions.
+/// speed, class and size, the software and format versions, and the revision of the
+/// simulator and analysis chain.
 pub fn entry_key(
     spec: &LibrarySpec,
     model_toml: &str,
@@ -116,6 +117,7 @@ pub fn entry_key(
 ) -> String {
     Fnv::default()
         .str(SOFTWARE_VERSION)
+        .str(CHAIN_REVISION)
         .bytes(&FORMAT_VERSION.to_le_bytes())
         .str(model_toml)
         .f64(spec.record_seconds)

@@ -1,14 +1,15 @@
 //! The signature library file and its in-memory index.
 //!
-//! # File format, version 1
+//! # File format, version 2
 //!
 //! One JSON object (UTF-8), by default `rotorwatch-data/signatures.json`:
 //!
 //! ```text
 //! {
 //!   "format": "rotorwatch-signatures",     // what the file is
-//!   "format_version": 1,                    // this layout; another number is refused
+//!   "format_version": 2,                    // this layout; another number is refused
 //!   "software_version": "0.1.0",            // rotorwatch that built it
+//!   "chain_revision": "4be1…",              // fingerprint of the simulator and chain sources
 //!   "created_unix_s": 1765530000,
 //!   "parameter_hash": "9f3c…",              // FNV-1a 64 of spec + model + analysis
 //!   "spec": { … },                          // the [signatures] table it was built from
@@ -34,7 +35,11 @@
 //! A library is refused on load when the file is missing, is not JSON of this shape, has
 //! another `format_version`, a `parameter_hash` that does not follow from its own spec
 //! and model hash, or a `checksum` that does not match its content (an edit or a torn
-//! write). [`Library::check_parameters`] refuses one built for other parameters.
+//! write). [`Library::check_parameters`] refuses one built for other parameters or by
+//! another revision of the simulator and analysis chain ([`CHAIN_REVISION`]).
+//!
+//! Version 1 had no `chain_revision`: a library built before the analysis changed was
+//! reused as if it were current. Version 1 files are refused, with the advice to rebuild.
 
 use super::spec::LibrarySpec;
 use super::vector::{Evidence, SLOTS, Vector, profile, slot_labels};
@@ -44,7 +49,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The layout version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// The `format` value of a library file.
 pub const FORMAT_NAME: &str = "rotorwatch-signatures";
@@ -55,6 +60,12 @@ pub const DEFAULT_LIBRARY_PATH: &str = "rotorwatch-data/signatures.json";
 
 /// The software version written into libraries and entry keys.
 pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Fingerprint of the sources a signature depends on (the simulator, the bearing
+/// kinematics, the analysis chain and the vector extraction; see `build.rs`): between
+/// releases the crate version stays while these change, and a signature made by other
+/// code than the code that matches against it would be stale without saying so.
+pub const CHAIN_REVISION: &str = env!("ROTORWATCH_CHAIN_REVISION");
 
 /// Why a library could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -197,6 +208,8 @@ pub struct LibraryFile {
     pub format_version: u32,
     /// The rotorwatch that built it.
     pub software_version: String,
+    /// [`CHAIN_REVISION`] of the rotorwatch that built it.
+    pub chain_revision: String,
     /// When it was built, UNIX seconds.
     pub created_unix_s: u64,
     /// Hash of the spec, the model and the analysis settings.
@@ -368,8 +381,11 @@ impl Library {
             }
             None => return Err(corrupt("no \"format_version\"".into())),
         }
-        let file: LibraryFile = serde_json::from_slice(bytes)
-            .map_err(|e| corrupt(format!("does not fit format version 1 ({e})")))?;
+        let file: LibraryFile = serde_json::from_slice(bytes).map_err(|e| {
+            corrupt(format!(
+                "does not fit format version {FORMAT_VERSION} ({e})"
+            ))
+        })?;
         let sum = checksum(&file.bearings);
         if sum != file.checksum {
             return Err(corrupt(format!(
@@ -492,6 +508,12 @@ impl Library {
             path: self.path.clone(),
             detail,
         };
+        if self.file.chain_revision != CHAIN_REVISION {
+            return Err(other(format!(
+                "another revision of the simulator or the analysis chain: {}, this rotorwatch {CHAIN_REVISION}",
+                self.file.chain_revision
+            )));
+        }
         if self.file.model_hash != model_hash(model_toml) {
             return Err(other("another rotor model".into()));
         }
@@ -548,6 +570,7 @@ impl Library {
             format: FORMAT_NAME.into(),
             format_version: FORMAT_VERSION,
             software_version: SOFTWARE_VERSION.into(),
+            chain_revision: CHAIN_REVISION.into(),
             created_unix_s,
             parameter_hash: parameter_hash(spec, &mh),
             spec: spec.clone(),
@@ -678,10 +701,11 @@ mod tests {
         assert_ne!(edited, text);
         let e = Library::from_bytes(edited.as_bytes(), p).unwrap_err();
         assert!(e.to_string().contains("checksum"), "{e}");
-        let v2 = text.replacen("\"format_version\":1", "\"format_version\":2", 1);
-        let e = Library::from_bytes(v2.as_bytes(), p).unwrap_err();
+        let v1 = text.replacen("\"format_version\":2", "\"format_version\":1", 1);
+        assert_ne!(v1, text);
+        let e = Library::from_bytes(v1.as_bytes(), p).unwrap_err();
         assert!(
-            matches!(e, LibraryError::OtherVersion { found: 2, .. }),
+            matches!(e, LibraryError::OtherVersion { found: 1, .. }),
             "{e}"
         );
         let spec = text.replacen("\"seed\":1", "\"seed\":2", 1);
@@ -715,5 +739,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("another rotor model"), "{e}");
+        let mut stale = lib.clone();
+        stale.file.chain_revision = "0000000000000000".into();
+        let e = stale
+            .check_parameters(&LibrarySpec::default(), "model")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("another revision of the simulator or the analysis chain"),
+            "{e}"
+        );
     }
 }

@@ -30,7 +30,8 @@ pub mod vector;
 
 pub use build::{BuildError, BuildProgress, BuildRequest, Built, build, simulate_record};
 pub use library::{
-    DEFAULT_LIBRARY_PATH, FORMAT_VERSION, Library, LibraryError, Signature, SignatureClass,
+    CHAIN_REVISION, DEFAULT_LIBRARY_PATH, FORMAT_VERSION, Library, LibraryError, Signature,
+    SignatureClass,
 };
 pub use matching::{ClassSimilarity, Match, MatchUnavailable};
 pub use spec::LibrarySpec;

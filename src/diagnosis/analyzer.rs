@@ -535,14 +535,32 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
 /// window that also reaches them. It counts as the shaft's too when the kinematics put
 /// the bearing line within a bin of the harmonic (the 6203: BSF 1.994x, 2xBSF 3.988x):
 /// no spectrum of this resolution tells the two apart, and which expectation the peak
-/// happens to lie nearer is then noise.
+/// happens to lie nearer is then noise — unless the line carries its own modulation
+/// sidebands on both sides (2xBSF ± FTF), which a shaft harmonic does not have.
 fn on_shaft_harmonic(l: &LineCheck, lines: &[LineCheck], threshold: f64, df: f64) -> bool {
+    // Both sidebands: one alone may be another source's line that happens to sit there
+    // (on the fan-end 6203, 2xBSF − FTF falls on the drive-end 6205's BPFO).
+    let modulated = || match l.kind {
+        LineKind::Harmonic { family, h } => [-1, 1].iter().all(|&side| {
+            lines.iter().any(|sb| {
+                matches!(sb.kind, LineKind::Sideband { family: f, h: k, side: s, .. }
+                    if f == family && k == h && s == side)
+                    && sb.testable
+                    && sb.carrier_found
+                    && sb.evidence >= threshold
+            })
+        }),
+        _ => false,
+    };
     lines.iter().any(|s| {
         s.class == FaultClass::Normal
             && s.evidence >= threshold
             && (l.found_hz - s.found_hz).abs() <= near(df, s.found_hz)
-            && ((s.found_hz - s.expected_hz).abs() <= (s.found_hz - l.expected_hz).abs()
-                || (s.expected_hz - l.expected_hz).abs() < df)
+            && if (s.expected_hz - l.expected_hz).abs() < df {
+                !modulated()
+            } else {
+                (s.found_hz - s.expected_hz).abs() <= (s.found_hz - l.expected_hz).abs()
+            }
     })
 }
 
@@ -1011,6 +1029,50 @@ mod tests {
         assert!(!on_shaft_harmonic(
             &bsf,
             &[bsf.clone(), weak_two_x],
+            5.0,
+            0.8
+        ));
+        // 6203 2xBSF at 3.988x on the 4x line: the shaft's, unless both ±FTF sidebands stand.
+        let two_bsf = line(
+            LineKind::Harmonic {
+                family: Family::TwoBsf,
+                h: 1,
+            },
+            FaultClass::Ball,
+            119.45,
+            119.70,
+        );
+        let four_x = line(LineKind::Shaft { h: 4 }, FaultClass::Normal, 119.80, 119.70);
+        let ftf_sideband = |side: i32, hz: f64| {
+            line(
+                LineKind::Sideband {
+                    family: Family::TwoBsf,
+                    h: 1,
+                    side,
+                    modulation: Some(Family::Ftf),
+                },
+                FaultClass::Ball,
+                hz,
+                hz,
+            )
+        };
+        let (minus, plus) = (ftf_sideband(-1, 108.03), ftf_sideband(1, 130.87));
+        assert!(on_shaft_harmonic(
+            &two_bsf,
+            &[two_bsf.clone(), four_x.clone()],
+            5.0,
+            0.8
+        ));
+        // One sideband alone may be another line that sits there: still the shaft's.
+        assert!(on_shaft_harmonic(
+            &two_bsf,
+            &[two_bsf.clone(), four_x.clone(), minus.clone()],
+            5.0,
+            0.8
+        ));
+        assert!(!on_shaft_harmonic(
+            &two_bsf,
+            &[two_bsf.clone(), four_x, minus, plus],
             5.0,
             0.8
         ));

@@ -62,7 +62,7 @@ pub const DEFAULT_LIBRARY_PATH: &str = "rotorwatch-data/signatures.json";
 pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");
 
 /// Fingerprint of the sources a signature depends on (the simulator, the bearing
-/// kinematics, the analysis chain and the vector extraction; see `build.rs`): between
+/// kinematics, the analysis chain and the vector extraction; see `src/build.rs`): between
 /// releases the crate version stays while these change, and a signature made by other
 /// code than the code that matches against it would be stale without saying so.
 pub const CHAIN_REVISION: &str = env!("ROTORWATCH_CHAIN_REVISION");

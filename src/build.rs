@@ -1,3 +1,4 @@
+//! The build script (`build = "src/build.rs"` in Cargo.toml; not a module of the crate).
 //! Fingerprints the code a fault signature depends on, so that a signature library built
 //! by another revision of it is rebuilt rather than reused (`signatures::library`).
 //!

@@ -16,86 +16,14 @@
 
 use rotorwatch::bearing::Catalogue;
 use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
-use rotorwatch::dsp::resample::decimate;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
-use std::path::Path;
 
 mod common;
+#[path = "common/records.rs"]
+mod records;
 use common::data;
-
-/// Rows of a manifest.csv as maps from column name to cell.
-fn manifest(dir: &Path) -> Vec<BTreeMap<String, String>> {
-    let text = std::fs::read_to_string(dir.join("manifest.csv")).expect("manifest.csv");
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(|s| s.trim().to_string())
-        .collect();
-    lines
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let mut cells = Vec::new();
-            let mut cur = String::new();
-            let mut quoted = false;
-            for ch in l.chars() {
-                match ch {
-                    '"' => quoted = !quoted,
-                    ',' if !quoted => cells.push(std::mem::take(&mut cur)),
-                    _ => cur.push(ch),
-                }
-            }
-            cells.push(cur);
-            header.iter().cloned().zip(cells).collect()
-        })
-        .collect()
-}
-
-fn num(row: &BTreeMap<String, String>, key: &str) -> f64 {
-    row[key]
-        .split_whitespace()
-        .next()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("manifest column {key} of {:?} is not a number", row["file"]))
-}
-
-/// The class a manifest's fault column names.
-fn truth(fault: &str) -> FaultClass {
-    match fault.split('@').next().unwrap() {
-        "normal" => FaultClass::Normal,
-        "inner" => FaultClass::InnerRace,
-        "outer" => FaultClass::OuterRace,
-        "ball" => FaultClass::Ball,
-        other => panic!("unknown fault {other:?} in manifest"),
-    }
-}
-
-fn analyse(
-    analyzer: &mut Analyzer,
-    path: &Path,
-    channel: &str,
-    fs: f64,
-    rpm: f64,
-    bearing: &str,
-    target_fs: Option<f64>,
-) -> Report {
-    let rec = read_recording(path).unwrap_or_else(|e| panic!("{e}"));
-    let ch = rec
-        .channel(channel)
-        .or_else(|| rec.channels.first())
-        .unwrap();
-    let (x, fs) = match target_fs {
-        Some(t) if fs > t && (fs / t).fract() == 0.0 => {
-            let k = (fs / t) as usize;
-            (decimate(&ch.samples, k), fs / k as f64)
-        }
-        _ => (ch.samples.clone(), fs),
-    };
-    let cat = Catalogue::builtin();
-    analyzer.analyze(&x, fs, rpm / 60.0, cat.get(bearing).unwrap())
-}
+use records::{analyse, cwru_channel, manifest, num, truth};
 
 #[derive(Default)]
 struct Tally {
@@ -157,12 +85,7 @@ fn cwru_and_mfpt_records_under_one_rule() {
     let mut analyzer = Analyzer::new(Settings::default());
     let mut t = Tally::default();
     for row in manifest(&cwru) {
-        let ds = &row["dataset"];
-        let (channel, bearing) = if ds.contains("FE") {
-            ("FE", "cwru-6203")
-        } else {
-            ("DE", "cwru-6205")
-        };
+        let (channel, bearing) = cwru_channel(&row);
         let r = analyse(
             &mut analyzer,
             &cwru.join(&row["file"]),

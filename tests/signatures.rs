@@ -8,9 +8,7 @@
 //! tests and rebuilt only where its inputs changed.
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
-use rotorwatch::dsp::resample::decimate;
-use rotorwatch::ingest::file::read_recording;
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
 use rotorwatch::signatures::{
     BuildProgress, BuildRequest, Library, LibraryError, LibrarySpec, MatchUnavailable,
     SignatureClass, build, simulate_record,
@@ -21,7 +19,10 @@ use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
 mod common;
+#[path = "common/records.rs"]
+mod records;
 use common::data;
+use records::{analyse, cwru_channel, manifest, num, truth};
 
 const BEARINGS: [&str; 2] = ["cwru-6205", "mfpt"];
 
@@ -343,81 +344,6 @@ fn a_rebuild_reuses_the_entries_whose_inputs_did_not_change() {
 // The real recordings
 // ---------------------------------------------------------------------------------------
 
-fn manifest(dir: &Path) -> Vec<BTreeMap<String, String>> {
-    let text = std::fs::read_to_string(dir.join("manifest.csv")).expect("manifest.csv");
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(|s| s.trim().to_string())
-        .collect();
-    lines
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let mut cells = Vec::new();
-            let mut cur = String::new();
-            let mut quoted = false;
-            for ch in l.chars() {
-                match ch {
-                    '"' => quoted = !quoted,
-                    ',' if !quoted => cells.push(std::mem::take(&mut cur)),
-                    _ => cur.push(ch),
-                }
-            }
-            cells.push(cur);
-            header.iter().cloned().zip(cells).collect()
-        })
-        .collect()
-}
-
-fn num(row: &BTreeMap<String, String>, key: &str) -> f64 {
-    row[key]
-        .split_whitespace()
-        .next()
-        .and_then(|v| v.parse().ok())
-        .unwrap()
-}
-
-fn truth(fault: &str) -> FaultClass {
-    match fault.split('@').next().unwrap() {
-        "normal" => FaultClass::Normal,
-        "inner" => FaultClass::InnerRace,
-        "outer" => FaultClass::OuterRace,
-        "ball" => FaultClass::Ball,
-        other => panic!("unknown fault {other:?}"),
-    }
-}
-
-/// The record's channel, brought to 12 kHz by integer decimation where its rate is a
-/// multiple of it (as the accuracy test does).
-fn analyse(
-    a: &mut Analyzer,
-    path: &Path,
-    channel: &str,
-    fs: f64,
-    rpm: f64,
-    bearing: &str,
-) -> Report {
-    let rec = read_recording(path).unwrap();
-    let ch = rec
-        .channel(channel)
-        .or_else(|| rec.channels.first())
-        .unwrap();
-    let (x, fs) = if fs > 12_000.0 && (fs / 12_000.0).fract() == 0.0 {
-        let k = (fs / 12_000.0) as usize;
-        (decimate(&ch.samples, k), fs / k as f64)
-    } else {
-        (ch.samples.clone(), fs)
-    };
-    a.analyze(
-        &x,
-        fs,
-        rpm / 60.0,
-        Catalogue::builtin().get(bearing).unwrap(),
-    )
-}
-
 /// The tallies of the real recordings: verdict and match against the truth, and how often
 /// the two agree (and are then right).
 struct RealTally {
@@ -438,11 +364,7 @@ fn real_tally() -> Option<RealTally> {
     let mut a = Analyzer::new(Settings::default());
     let mut records = Vec::new();
     for row in manifest(&cwru) {
-        let (channel, bearing) = if row["dataset"].contains("FE") {
-            ("FE", "cwru-6203")
-        } else {
-            ("DE", "cwru-6205")
-        };
+        let (channel, bearing) = cwru_channel(&row);
         records.push((
             cwru.join(&row["file"]),
             channel,
@@ -469,7 +391,7 @@ fn real_tally() -> Option<RealTally> {
         "record", "truth", "verdict", "match", "sim", "lead"
     );
     for (path, channel, fs, rpm, bearing, t) in &records {
-        let r = analyse(&mut a, path, channel, *fs, *rpm, bearing);
+        let r = analyse(&mut a, path, channel, *fs, *rpm, bearing, Some(12_000.0));
         let m = lib
             .match_report(bearing, &r)
             .unwrap_or_else(|e| panic!("{}: match unavailable: {e}", path.display()));

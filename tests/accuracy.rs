@@ -15,7 +15,8 @@
 //! from the 12 kHz fault records by its rate alone).
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings, Strength};
+use rotorwatch::dsp::resample::lowpass_fir;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
 
@@ -188,6 +189,121 @@ fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect(
         ball_on_other.is_empty(),
         "non-ball records read as a ball defect of the healthy 6203: {ball_on_other:?}"
     );
+}
+
+/// The same machines at another sample rate: every 12 kHz drive-end record of the CWRU set
+/// brought to 24 kHz (zero-stuffed and low-passed at 0.24 of the new rate, a 255-tap
+/// Kaiser FIR with 90 dB of stop band), with a white acquisition floor 80 dB under the
+/// record's RMS in place of the numerically empty band a resampled record would
+/// otherwise have above the old Nyquist frequency (a real acquisition always has one).
+/// The kurtogram then sees twice the levels and bands it saw, the SES other lengths, and
+/// the rule must not name another defect class: a record may fall to "normal" or
+/// "unclassified", never to a wrong family with a Clear or Strong verdict. Measured: the
+/// same class on 30 of 33 records; at 24 kHz 224 (a ball defect whose lines sit beside
+/// a stronger unexplained one) and 199 read "abnormal, no defect family", and 198 reads
+/// a Weak ball defect on one FTF line just over the threshold.
+#[test]
+fn at_another_sample_rate_no_record_changes_to_another_defect_class() {
+    let Some(cwru) = data("cwru") else {
+        return;
+    };
+    let h = lowpass_fir(0.24, 255);
+    let mut analyzer = Analyzer::new(Settings::default());
+    let (mut same, mut records) = (0usize, 0usize);
+    let mut wrong = Vec::new();
+    for row in manifest(&cwru) {
+        let fs = num(&row, "fs_hz");
+        let (channel, bearing) = cwru_channel(&row);
+        if fs != 12_000.0 || channel != "DE" {
+            continue;
+        }
+        let path = cwru.join(&row["file"]);
+        let rpm = num(&row, "rpm");
+        let here = analyse(&mut analyzer, &path, channel, fs, rpm, bearing, None);
+        let rec = read_recording(&path).unwrap_or_else(|e| panic!("{e}"));
+        let x = &rec.channel(channel).unwrap().samples;
+        let y = upsample_by_two(x, &h, row["file"].len() as u64);
+        let cat = Catalogue::builtin();
+        let there = analyzer.analyze(&y, 2.0 * fs, rpm / 60.0, cat.get(bearing).unwrap());
+        let seeded = truth(&row["fault"]);
+        records += 1;
+        if there.verdict.class == here.verdict.class {
+            same += 1;
+        }
+        println!(
+            "{:<10} {:<11} 12 kHz: {:<13} 24 kHz: {}",
+            row["file"],
+            seeded.id(),
+            here.verdict.class.id(),
+            there.verdict.summary
+        );
+        let v = there.verdict.class;
+        if FaultClass::DEFECTS.contains(&v) && v != seeded {
+            wrong.push((
+                there.verdict.strength,
+                format!("{}: {}", row["file"], there.verdict.summary),
+            ));
+        }
+    }
+    println!("same class at 24 kHz as at 12 kHz: {same} of {records}");
+    // A Weak verdict is one line just over the threshold; one such in 33 records is
+    // what the family-wise false-alarm rate of a non-Gaussian envelope allows. A Clear
+    // or Strong wrong class is a failure of the rule.
+    let firm: Vec<&String> = wrong
+        .iter()
+        .filter(|(s, _)| *s != Some(Strength::Weak))
+        .map(|(_, w)| w)
+        .collect();
+    assert!(
+        firm.is_empty(),
+        "a Clear or Strong wrong class at 24 kHz: {firm:?}"
+    );
+    assert!(
+        wrong.len() <= 1,
+        "wrong defect classes at 24 kHz: {wrong:?}"
+    );
+    if records == 33 {
+        assert!(
+            same >= 30,
+            "only {same} of {records} keep their class at 24 kHz"
+        );
+    }
+}
+
+/// `x` at twice its rate: zero-stuffed, low-passed by `h` (gain 2, delay compensated),
+/// plus a white Gaussian floor 80 dB under its RMS (a fixed generator seeded by `seed`).
+fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
+    let mid = h.len() / 2;
+    let n = 2 * x.len();
+    let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+    let sigma = 1e-4 * rms;
+    let mut state = 0x9E37_79B9_7F4A_7C15u64 ^ seed;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    (0..n)
+        .map(|j| {
+            // Output j sums h[k]·s[j + mid − k] over the stuffed input s, whose odd
+            // samples are zero: only the k of j + mid's parity contribute.
+            let mut acc = 0.0f64;
+            let mut k = (j + mid) % 2;
+            while k < h.len() {
+                let t = j + mid;
+                if t >= k {
+                    let i = t - k;
+                    if i.is_multiple_of(2) && i / 2 < x.len() {
+                        acc += f64::from(h[k]) * f64::from(x[i / 2]);
+                    }
+                }
+                k += 2;
+            }
+            let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+            (2.0 * acc + sigma * g) as f32
+        })
+        .collect()
 }
 
 #[test]

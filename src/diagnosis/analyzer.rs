@@ -360,11 +360,16 @@ impl Analyzer {
                 kurtogram_with(&mut self.fft, &white, &lv, &mut self.ses_scratch)
             };
             candidates.push(("full band", full));
-            if let Some(best) = k.best().map(|c| c.band)
+            // A demodulation band lies above the lines its envelope is to show: a narrow
+            // band that holds the defect frequencies and the shaft harmonics themselves
+            // demodulates their beats (two lines f1, f2 in the band put a line at
+            // |f1 − f2| in its envelope), whatever its kurtosis. The full band, whitened,
+            // stays a candidate; a narrower one starts above the reach of the SES.
+            if let Some(best) = k.best_from(min_band).map(|c| c.band)
                 && best.level > 0.0
             {
                 candidates.push(("kurtogram best", best));
-                if let Some(other) = k.best_elsewhere(&best).map(|c| c.band)
+                if let Some(other) = k.best_elsewhere(&best, min_band).map(|c| c.band)
                     && other.level > 0.0
                 {
                     candidates.push(("kurtogram best elsewhere", other));
@@ -721,7 +726,24 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         let b = &report.bands[band_index];
         let f = &report.frequencies;
         let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
-        let strays = unexplained(report, band_index, &comb, peak_threshold);
+        // The unexplained lines of every band examined, not only the winner's: a line
+        // that no family explains is evidence of another source wherever it shows (the
+        // band that carries a class is one of several looked at, and which one carries
+        // it changes with the sample rate and the kurtogram's tree).
+        let mut strays: Vec<SesPeak> = Vec::new();
+        for i in 0..report.bands.len() {
+            let mut c = comb.clone();
+            if i != band_index {
+                c.extend(comb_of(
+                    top.class,
+                    &report.bands[i].lines,
+                    f.shaft_hz,
+                    f.ftf_hz,
+                ));
+            }
+            strays.extend(unexplained(report, i, &c, peak_threshold));
+        }
+        strays.sort_by(|a, b| b.evidence.total_cmp(&a.evidence));
         let best_line = b
             .lines
             .iter()

@@ -305,6 +305,15 @@ fn test_window(
     w
 }
 
+/// The search half-width of a family's fundamental at `hz`: the slip, and at least
+/// one and a half bins so that a line between two bins is found; but never more than
+/// the slip plus half a bin, which is all the uncertainty of an interpolated peak. At
+/// low frequency the bin is a large part of the line (FTF near 12 Hz in a 1.35 Hz bin):
+/// a window of 1.5 bins there, ±17 %, would take a line of another order for the FTF.
+fn fundamental_tolerance(hz: f64, slip: f64, df: f64) -> f64 {
+    (slip * hz).max(1.5 * df).min(slip * hz + 0.5 * df)
+}
+
 /// Tests every line of every class in `ses`. A family's fundamental is searched within
 /// the slip tolerance; once found, its harmonics are searched at multiples of where it was
 /// found and its sidebands at the found carriers ± the modulation, in narrow windows
@@ -374,7 +383,7 @@ pub fn check_lines(
             let expected = base * f64::from(k);
             let (centre, tol) = match anchor {
                 Some(f1) => (f1 * f64::from(k), narrow(f1 * f64::from(k))),
-                None => (expected, (settings.slip * expected).max(1.5 * df)),
+                None => (expected, fundamental_tolerance(expected, settings.slip, df)),
             };
             let carrier = push(
                 &mut out,
@@ -503,6 +512,18 @@ fn local_floor(
 mod tests {
     use super::*;
     use crate::dsp::Band;
+
+    #[test]
+    fn a_fundamental_window_is_the_slip_and_at_most_half_a_bin_more() {
+        // BPFO near 107 Hz: the slip (2 %) is wider than 1.5 bins, and stands.
+        assert!((fundamental_tolerance(107.0, 0.02, 0.8) - 2.14).abs() < 1e-9);
+        // FTF near 12 Hz in a 1.35 Hz bin: 1.5 bins would be ±17 %; slip + half a bin.
+        let t = fundamental_tolerance(11.6, 0.02, 1.35);
+        assert!((t - (0.232 + 0.675)).abs() < 1e-9, "{t}");
+        assert!(t / 11.6 < 0.08);
+        // Never narrower than the slip.
+        assert!(fundamental_tolerance(11.6, 0.02, 1e-3) >= 0.232 - 1e-12);
+    }
 
     fn spectrum_with_lines(df: f64, n: usize, lines: &[(f64, f32)]) -> EnvelopeSpectrum {
         let mut power = vec![1.0f32; n];

@@ -39,14 +39,23 @@ impl Kurtogram {
             .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
     }
 
-    /// The best cell whose band differs from `other` by more than half its width in
-    /// centre: a second opinion in another part of the spectrum.
-    pub fn best_elsewhere(&self, other: &Band) -> Option<&KurtogramCell> {
+    /// The cell of largest spectral kurtosis among those whose band starts at `min_lo_hz`
+    /// or above: a demodulation band must lie above the lines its envelope is to show.
+    pub fn best_from(&self, min_lo_hz: f64) -> Option<&KurtogramCell> {
+        self.cells
+            .iter()
+            .filter(|c| c.band.lo_hz >= min_lo_hz)
+            .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
+    }
+
+    /// The best cell starting at `min_lo_hz` or above whose band does not overlap
+    /// `other`: a second opinion in another part of the spectrum.
+    pub fn best_elsewhere(&self, other: &Band, min_lo_hz: f64) -> Option<&KurtogramCell> {
         self.cells
             .iter()
             .filter(|c| {
                 let overlap = c.band.hi_hz.min(other.hi_hz) - c.band.lo_hz.max(other.lo_hz);
-                overlap <= 0.0
+                overlap <= 0.0 && c.band.lo_hz >= min_lo_hz
             })
             .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
     }
@@ -190,6 +199,38 @@ mod tests {
     use super::*;
     use crate::dsp::envelope::whiten;
     use crate::dsp::test_util::impulse_train;
+
+    fn cell(lo: f64, hi: f64, sk: f64) -> KurtogramCell {
+        KurtogramCell {
+            band: Band {
+                lo_hz: lo,
+                hi_hz: hi,
+                level: 3.0,
+                kurtosis: sk,
+            },
+            index: 0,
+        }
+    }
+
+    #[test]
+    fn a_demodulation_band_is_chosen_above_the_lines_it_must_show() {
+        let k = Kurtogram {
+            cells: vec![
+                cell(0.0, 750.0, 5.0),
+                cell(750.0, 1500.0, 1.0),
+                cell(3000.0, 3750.0, 2.0),
+                cell(4500.0, 5250.0, 1.5),
+            ],
+        };
+        assert_eq!(k.best().unwrap().band.lo_hz, 0.0);
+        let best = k.best_from(630.0).unwrap().band;
+        assert_eq!(best.lo_hz, 3000.0);
+        let other = k.best_elsewhere(&best, 630.0).unwrap().band;
+        assert_eq!(other.lo_hz, 4500.0);
+        // With no lower limit the low band would be the second opinion.
+        assert_eq!(k.best_elsewhere(&best, 0.0).unwrap().band.lo_hz, 0.0);
+        assert!(k.best_from(6000.0).is_none());
+    }
 
     #[test]
     fn the_spectral_kurtosis_of_the_power_is_that_of_the_envelope() {

@@ -15,7 +15,7 @@
 //! from the 12 kHz fault records by its rate alone).
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings, Strength};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
 use rotorwatch::dsp::resample::lowpass_fir;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
@@ -198,10 +198,10 @@ fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect(
 /// otherwise have above the old Nyquist frequency (a real acquisition always has one).
 /// The kurtogram then sees twice the levels and bands it saw, the SES other lengths, and
 /// the rule must not name another defect class: a record may fall to "normal" or
-/// "unclassified", never to a wrong family with a Clear or Strong verdict. Measured: the
-/// same class on 30 of 33 records; at 24 kHz 224 (a ball defect whose lines sit beside
-/// a stronger unexplained one) and 199 read "abnormal, no defect family", and 198 reads
-/// a Weak ball defect on one FTF line just over the threshold.
+/// "unclassified", never to a wrong family. Measured: the same class on 30 of 33
+/// records; at 24 kHz 224 (a ball defect whose lines sit beside a stronger unexplained
+/// one), 198 (one FTF line just over the threshold) and 199 read "abnormal, no defect
+/// family".
 #[test]
 fn at_another_sample_rate_no_record_changes_to_another_defect_class() {
     let Some(cwru) = data("cwru") else {
@@ -239,27 +239,12 @@ fn at_another_sample_rate_no_record_changes_to_another_defect_class() {
         );
         let v = there.verdict.class;
         if FaultClass::DEFECTS.contains(&v) && v != seeded {
-            wrong.push((
-                there.verdict.strength,
-                format!("{}: {}", row["file"], there.verdict.summary),
-            ));
+            wrong.push(format!("{}: {}", row["file"], there.verdict.summary));
         }
     }
     println!("same class at 24 kHz as at 12 kHz: {same} of {records}");
-    // A Weak verdict is one line just over the threshold; one such in 33 records is
-    // what the family-wise false-alarm rate of a non-Gaussian envelope allows. A Clear
-    // or Strong wrong class is a failure of the rule.
-    let firm: Vec<&String> = wrong
-        .iter()
-        .filter(|(s, _)| *s != Some(Strength::Weak))
-        .map(|(_, w)| w)
-        .collect();
     assert!(
-        firm.is_empty(),
-        "a Clear or Strong wrong class at 24 kHz: {firm:?}"
-    );
-    assert!(
-        wrong.len() <= 1,
+        wrong.is_empty(),
         "wrong defect classes at 24 kHz: {wrong:?}"
     );
     if records == 33 {

@@ -824,6 +824,36 @@ fn decide(report: &mut Report, peak_threshold: f64) {
                     LineKind::Shaft { .. } => false,
                 }
         });
+        let cage_lines = b
+            .lines
+            .iter()
+            .filter(|l| {
+                matches!(
+                    l.kind,
+                    LineKind::Harmonic {
+                        family: Family::Ftf,
+                        ..
+                    }
+                ) && l.testable
+                    && l.evidence >= report.line_threshold
+            })
+            .count();
+        // The load zone gates a ball's impacts once per cage revolution: a pulse-shaped
+        // modulation, whose series has several FTF harmonics of like size. One FTF line
+        // alone is a sinusoidal wobble at the cage rate, not that gating.
+        if !spin_lines && cage_lines < 2 {
+            report.verdict = Verdict {
+                class: FaultClass::Unclassified,
+                strength: None,
+                score: top.score,
+                summary: format!(
+                    "abnormal, no defect family: one line at the cage frequency ({}) and no impact series; a ball carried through the load zone would show FTF harmonics or 2xBSF",
+                    top.carried_by.first().cloned().unwrap_or_default()
+                ),
+                evidence,
+            };
+            return;
+        }
         if !spin_lines {
             evidence.push(
                 "FTF family without a 2xBSF series: the impacts are modulated once per cage revolution, as a ball defect carried through the load zone makes them (a cage defect that strikes would look alike)"
@@ -881,6 +911,47 @@ mod tests {
         let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
         let r = verdict(&x, "cwru-6205");
         assert_eq!(r.verdict.class, FaultClass::Normal, "{}", r.verdict.summary);
+    }
+
+    #[test]
+    fn a_lone_cage_line_is_no_ball_defect_but_a_gated_series_is() {
+        let f = Catalogue::builtin()
+            .get("cwru-6205")
+            .unwrap()
+            .orders()
+            .at(SHAFT_HZ);
+        // Noise whose level wobbles sinusoidally once per cage revolution: one envelope
+        // line at FTF and no harmonics.
+        let mut rng = Lcg::new(11);
+        let wobble: Vec<f32> = (0..120_000)
+            .map(|i| {
+                let t = i as f64 / FS;
+                let m = 1.0 + 0.3 * (std::f64::consts::TAU * f.ftf_hz * t).cos();
+                (m * rng.normal()) as f32
+            })
+            .collect();
+        let r = verdict(&wobble, "cwru-6205");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::Unclassified,
+            "{}",
+            r.verdict.summary
+        );
+        // Impacts gated on for a third of each cage revolution, as a load zone does: FTF
+        // and its harmonics.
+        let x = impulse_train(FS, 120_000, 2.0 * f.bsf_hz, 3_000.0, 0.05, 0.0, 12);
+        let mut rng = Lcg::new(13);
+        let gated: Vec<f32> = x
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let phase = (i as f64 / FS * f.ftf_hz).fract();
+                let g = if phase < 1.0 / 3.0 { 1.0 } else { 0.05 };
+                (f64::from(v) * g + 0.02 * rng.normal()) as f32
+            })
+            .collect();
+        let r = verdict(&gated, "cwru-6205");
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
     }
 
     #[test]

@@ -839,7 +839,8 @@ fn decide(report: &mut Report, peak_threshold: f64) {
             })
             .count();
         // The load zone gates a ball's impacts once per cage revolution: a pulse-shaped
-        // modulation, whose series has several FTF harmonics of like size. One FTF line
+        // modulation, whose Fourier series has more than one FTF harmonic (a gate open
+        // for a third of the revolution: 2xFTF at half the fundamental). One FTF line
         // alone is a sinusoidal wobble at the cage rate, not that gating.
         if !spin_lines && cage_lines < 2 {
             report.verdict = Verdict {

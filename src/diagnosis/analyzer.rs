@@ -731,17 +731,14 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         // band that carries a class is one of several looked at, and which one carries
         // it changes with the sample rate and the kurtogram's tree).
         let mut strays: Vec<SesPeak> = Vec::new();
-        for i in 0..report.bands.len() {
-            let mut c = comb.clone();
-            if i != band_index {
-                c.extend(comb_of(
-                    top.class,
-                    &report.bands[i].lines,
-                    f.shaft_hz,
-                    f.ftf_hz,
-                ));
+        for (i, other) in report.bands.iter().enumerate() {
+            if i == band_index {
+                strays.extend(unexplained(report, i, &comb, peak_threshold));
+            } else {
+                let mut c = comb_of(top.class, &other.lines, f.shaft_hz, f.ftf_hz);
+                c.extend_from_slice(&comb);
+                strays.extend(unexplained(report, i, &c, peak_threshold));
             }
-            strays.extend(unexplained(report, i, &c, peak_threshold));
         }
         strays.sort_by(|a, b| b.evidence.total_cmp(&a.evidence));
         let best_line = b

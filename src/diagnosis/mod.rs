@@ -21,4 +21,4 @@ pub mod verdict;
 
 pub use analyzer::{Analyzer, Report, Settings, Speed};
 pub use lines::{LineCheck, LineKind};
-pub use verdict::{ClassEvidence, FaultClass, Strength, Verdict};
+pub use verdict::{ClassEvidence, FaultClass, Verdict};

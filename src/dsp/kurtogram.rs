@@ -34,29 +34,28 @@ pub struct Kurtogram {
 impl Kurtogram {
     /// The cell of largest spectral kurtosis (the full band when nothing was computed).
     pub fn best(&self) -> Option<&KurtogramCell> {
-        self.cells
-            .iter()
-            .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
+        self.best_where(|_| true)
     }
 
     /// The cell of largest spectral kurtosis among those whose band starts at `min_lo_hz`
     /// or above: a demodulation band must lie above the lines its envelope is to show.
     pub fn best_from(&self, min_lo_hz: f64) -> Option<&KurtogramCell> {
-        self.cells
-            .iter()
-            .filter(|c| c.band.lo_hz >= min_lo_hz)
-            .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
+        self.best_where(|b| b.lo_hz >= min_lo_hz)
     }
 
     /// The best cell starting at `min_lo_hz` or above whose band does not overlap
     /// `other`: a second opinion in another part of the spectrum.
     pub fn best_elsewhere(&self, other: &Band, min_lo_hz: f64) -> Option<&KurtogramCell> {
+        self.best_where(|b| {
+            let overlap = b.hi_hz.min(other.hi_hz) - b.lo_hz.max(other.lo_hz);
+            overlap <= 0.0 && b.lo_hz >= min_lo_hz
+        })
+    }
+
+    fn best_where(&self, keep: impl Fn(&Band) -> bool) -> Option<&KurtogramCell> {
         self.cells
             .iter()
-            .filter(|c| {
-                let overlap = c.band.hi_hz.min(other.hi_hz) - c.band.lo_hz.max(other.lo_hz);
-                overlap <= 0.0 && c.band.lo_hz >= min_lo_hz
-            })
+            .filter(|c| keep(&c.band))
             .max_by(|a, b| a.band.kurtosis.total_cmp(&b.band.kurtosis))
     }
 }

@@ -191,25 +191,27 @@ fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect(
     );
 }
 
-/// The same machines at another sample rate: every 12 kHz drive-end record of the CWRU set
-/// brought to 24 kHz (zero-stuffed and low-passed at 0.24 of the new rate, a 255-tap
-/// Kaiser FIR with 90 dB of stop band), with a white acquisition floor 80 dB under the
-/// record's RMS in place of the numerically empty band a resampled record would
-/// otherwise have above the old Nyquist frequency (a real acquisition always has one).
-/// The kurtogram then sees twice the levels and bands it saw, the SES other lengths, and
+/// The same machines at other sample rates: every 12 kHz drive-end record of the CWRU set
+/// brought to 24 kHz and to 48 kHz (the rate of CWRU's 48k sets), by one or two stages of
+/// zero-stuffing and a low-pass at 0.24 of the new rate (a 255-tap Kaiser FIR with 90 dB
+/// of stop band), each stage adding a white acquisition floor 80 dB under the record's
+/// RMS in place of the numerically empty band a resampled record would otherwise have
+/// above the old Nyquist frequency (a real acquisition always has one). The kurtogram
+/// then sees two or four times the levels and bands it saw, the SES other lengths, and
 /// the rule must not name another defect class: a record may fall to "normal" or
-/// "unclassified", never to a wrong family. Measured: the same class on 30 of 33
-/// records; at 24 kHz 224 (a ball defect whose lines sit beside a stronger unexplained
-/// one), 198 (one FTF line just over the threshold) and 199 read "abnormal, no defect
-/// family".
+/// "unclassified", never to a wrong family. Measured: the same class on 30 of 33 records
+/// at 24 kHz (224, a ball defect whose lines sit beside a stronger unexplained one; 198,
+/// one FTF line just over the threshold; and 199 read "abnormal, no defect family") and
+/// on 32 of 33 at 48 kHz (198 "abnormal" on an unexplained 6.2 Hz line).
 #[test]
-fn at_another_sample_rate_no_record_changes_to_another_defect_class() {
+fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
     let Some(cwru) = data("cwru") else {
         return;
     };
     let h = lowpass_fir(0.24, 255);
+    let cat = Catalogue::builtin();
     let mut analyzer = Analyzer::new(Settings::default());
-    let (mut same, mut records) = (0usize, 0usize);
+    let (mut same, mut records) = ([0usize; 2], 0usize);
     let mut wrong = Vec::new();
     for row in manifest(&cwru) {
         let fs = num(&row, "fs_hz");
@@ -221,36 +223,47 @@ fn at_another_sample_rate_no_record_changes_to_another_defect_class() {
         let rpm = num(&row, "rpm");
         let here = analyse(&mut analyzer, &path, channel, fs, rpm, bearing, None);
         let rec = read_recording(&path).unwrap_or_else(|e| panic!("{e}"));
-        let x = &rec.channel(channel).unwrap().samples;
-        let y = upsample_by_two(x, &h, row["file"].len() as u64);
-        let cat = Catalogue::builtin();
-        let there = analyzer.analyze(&y, 2.0 * fs, rpm / 60.0, cat.get(bearing).unwrap());
+        let seed = row["file"].len() as u64;
+        let x2 = upsample_by_two(&rec.channel(channel).unwrap().samples, &h, seed);
+        let x4 = upsample_by_two(&x2, &h, seed + 7);
         let seeded = truth(&row["fault"]);
         records += 1;
-        if there.verdict.class == here.verdict.class {
-            same += 1;
-        }
-        println!(
-            "{:<10} {:<11} 12 kHz: {:<13} 24 kHz: {}",
+        let mut line = format!(
+            "{:<10} {:<11} 12 kHz: {:<13}",
             row["file"],
             seeded.id(),
-            here.verdict.class.id(),
-            there.verdict.summary
+            here.verdict.class.id()
         );
-        let v = there.verdict.class;
-        if FaultClass::DEFECTS.contains(&v) && v != seeded {
-            wrong.push(format!("{}: {}", row["file"], there.verdict.summary));
+        for (i, (y, factor)) in [(&x2, 2.0), (&x4, 4.0)].into_iter().enumerate() {
+            let there = analyzer.analyze(y, factor * fs, rpm / 60.0, cat.get(bearing).unwrap());
+            let v = there.verdict.class;
+            if v == here.verdict.class {
+                same[i] += 1;
+            }
+            let khz = factor * fs / 1000.0;
+            line.push_str(&format!(" {khz:.0} kHz: {:<13}", v.id()));
+            if FaultClass::DEFECTS.contains(&v) && v != seeded {
+                wrong.push(format!(
+                    "{} at {khz:.0} kHz: {}",
+                    row["file"], there.verdict.summary
+                ));
+            } else if v != here.verdict.class {
+                line.push_str(&format!(" ({})", there.verdict.summary));
+            }
         }
+        println!("{line}");
     }
-    println!("same class at 24 kHz as at 12 kHz: {same} of {records}");
-    assert!(
-        wrong.is_empty(),
-        "wrong defect classes at 24 kHz: {wrong:?}"
+    println!(
+        "same class as at 12 kHz: {} of {records} at 24 kHz, {} of {records} at 48 kHz",
+        same[0], same[1]
     );
+    assert!(wrong.is_empty(), "wrong defect classes: {wrong:?}");
     if records == 33 {
         assert!(
-            same >= 30,
-            "only {same} of {records} keep their class at 24 kHz"
+            same[0] >= 30 && same[1] >= 30,
+            "only {} (24 kHz) and {} (48 kHz) of {records} keep their class",
+            same[0],
+            same[1]
         );
     }
 }

@@ -505,3 +505,60 @@ fn simulate_json_summary_and_invalid_parameters() {
         assert!(err.contains(key), "{key} not reported: {err}");
     }
 }
+
+/// Another bearing, with known truth: the fan-end 6203 of the CWRU rig, whose defect
+/// orders lie near whole numbers (BPFO 3.053x beside 3x, BPFI 4.947x beside 5x, 2xBSF
+/// 3.988x within a bin of 4x), put into the rotor model at the CWRU speeds and sampled at
+/// the CWRU rate, 2 s each, with 1 % cage slip and a background noise from a quiet
+/// machine's 0.2 m/s² to 8 m/s² (where a 0.3 mm defect's lines stand only 10–15 dB over
+/// the floor). The rules that keep a shaft harmonic from being read as this bearing's line
+/// must not cost its own lines: every record's verdict names the injected class. Measured:
+/// 48 of 48.
+#[test]
+fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_numbers() {
+    use rotorwatch::diagnosis::{Analyzer, Settings};
+    use rotorwatch::signatures::{LibrarySpec, SignatureClass, simulate_record};
+    let catalogue = Catalogue::builtin();
+    let bearing = catalogue.get("cwru-6203").unwrap();
+    let mut analyzer = Analyzer::new(Settings::default());
+    let (mut right, mut total) = (0usize, 0usize);
+    let mut misses = Vec::new();
+    for (ni, noise_rms) in [0.2, 3.0, 8.0].into_iter().enumerate() {
+        let spec = LibrarySpec {
+            rate_hz: 12_000.0,
+            noise_rms,
+            ..LibrarySpec::default()
+        };
+        for (ri, rpm) in [1730.0, 1750.0, 1772.0, 1797.0].into_iter().enumerate() {
+            for (ci, class) in SignatureClass::ALL.into_iter().enumerate() {
+                let seed = 20_000 + (ni * 100 + ri * 10 + ci) as u64;
+                let (x, fs) = simulate_record(
+                    &spec,
+                    rotorwatch::sim::params::PAPER_RIG,
+                    &catalogue,
+                    "cwru-6203",
+                    rpm,
+                    class,
+                    0.3e-3,
+                    seed,
+                )
+                .unwrap();
+                let r = analyzer.analyze(&x, fs, rpm / 60.0, bearing);
+                total += 1;
+                let line = format!(
+                    "6203 {rpm} r/min {} noise {noise_rms} m/s²: {}",
+                    class.sim_kind(),
+                    r.verdict.summary
+                );
+                println!("{line}");
+                if r.verdict.class == class.fault_class() {
+                    right += 1;
+                } else {
+                    misses.push(line);
+                }
+            }
+        }
+    }
+    println!("verdict names the injected class: {right} of {total}");
+    assert!(misses.is_empty(), "{misses:#?}");
+}

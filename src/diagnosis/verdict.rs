@@ -3,6 +3,7 @@
 //! family explains it.
 
 use super::lines::{LineCheck, LineKind};
+use crate::bearing::Family;
 
 /// Fault classes, plus the two outcomes that are not a bearing class.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -112,7 +113,8 @@ pub struct Verdict {
 /// attribute to something else, of the evidence above `line_threshold` (the evidence a
 /// single line needs, already corrected for the number of lines tested). Sidebands count
 /// only beside a carrier that was found, and a class scores only when it shows a family:
-/// a fundamental (the first harmonic of one of its families), or two carriers.
+/// a fundamental (the first harmonic of one of its families) or its two modulation
+/// sidebands, or two carriers.
 pub fn score_class(
     class: FaultClass,
     lines: &[LineCheck],
@@ -137,7 +139,30 @@ pub fn score_class(
     let fundamental = own
         .iter()
         .any(|l| matches!(l.kind, LineKind::Harmonic { h: 1, .. }));
-    if !(fundamental || carriers >= 2) {
+    // The fundamental modulated on both sides: both its sidebands significant beside a
+    // fundamental that was found and can carry them. Under noise alone the three lines at
+    // their predicted places are independent, so the triplet shows the family even when
+    // the carrier itself stays under the threshold, which a strong modulation makes
+    // common (an inner race defect wholly in and out of the load zone puts about as much
+    // into BPFI ± 1x as into BPFI). Only the fundamental: a higher harmonic's window can
+    // catch one tooth of another source's comb of shaft-spaced lines (another bearing's
+    // BPFI ± k·1x), and then both sidebands, found beside it, are teeth too.
+    let upper = |f: Family, h: u32| {
+        own.iter().any(|l| {
+            matches!(l.kind, LineKind::Sideband { family, h: k, side: 1, .. }
+                if family == f && k == h)
+        })
+    };
+    let modulated = own.iter().any(|l| match l.kind {
+        LineKind::Sideband {
+            family,
+            h: 1,
+            side: -1,
+            ..
+        } => upper(family, 1),
+        _ => false,
+    });
+    if !(fundamental || carriers >= 2 || modulated) {
         own.clear();
     }
     // + 0.0: a float sum of nothing is −0.0, which would print as "-0.0".
@@ -183,4 +208,69 @@ pub fn comb_of(class: FaultClass, lines: &[LineCheck], shaft_hz: f64, ftf_hz: f6
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(kind: LineKind, evidence: f64) -> LineCheck {
+        LineCheck {
+            kind,
+            label: kind.shared_label(),
+            class: FaultClass::InnerRace,
+            expected_hz: 100.0,
+            tolerance_hz: 2.0,
+            found_hz: 100.0,
+            snr_db: 10.0,
+            evidence,
+            unique: true,
+            testable: true,
+            carrier_found: true,
+        }
+    }
+
+    fn bpfi(h: u32, evidence: f64) -> LineCheck {
+        check(
+            LineKind::Harmonic {
+                family: Family::Bpfi,
+                h,
+            },
+            evidence,
+        )
+    }
+
+    fn sideband(h: u32, side: i32, evidence: f64) -> LineCheck {
+        check(
+            LineKind::Sideband {
+                family: Family::Bpfi,
+                h,
+                side,
+                modulation: None,
+            },
+            evidence,
+        )
+    }
+
+    #[test]
+    fn a_weak_fundamental_with_both_sidebands_is_a_family_but_one_sideband_or_a_harmonic_is_not() {
+        let none = |_: &LineCheck| false;
+        let score =
+            |lines: &[LineCheck]| score_class(FaultClass::InnerRace, lines, 5.0, &none).score;
+        // BPFI under the threshold, BPFI ± 1x over it: the triplet is the family.
+        let triplet = [bpfi(1, 3.3), sideband(1, -1, 6.8), sideband(1, 1, 9.4)];
+        assert!((score(&triplet) - (1.8 + 4.4)).abs() < 1e-9);
+        // One sideband beside a weak carrier proves nothing.
+        assert_eq!(score(&triplet[..2]), 0.0);
+        // Nor do a harmonic's sidebands beside one significant carrier: they may be teeth
+        // of another source's shaft-spaced comb.
+        let second = [bpfi(2, 22.5), sideband(2, -1, 17.8), sideband(2, 1, 115.8)];
+        assert_eq!(score(&second), 0.0);
+        // Sidebands whose carrier cannot carry them do not count.
+        let mut orphan = triplet.clone();
+        orphan[2].carrier_found = false;
+        assert_eq!(score(&orphan), 0.0);
+        // A significant fundamental alone still is a family.
+        assert!(score(&[bpfi(1, 8.0)]) > 0.0);
+    }
 }

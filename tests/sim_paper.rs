@@ -562,3 +562,111 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
     println!("verdict names the injected class: {right} of {total}");
     assert!(misses.is_empty(), "{misses:#?}");
 }
+
+/// Every catalogue bearing in the rotor model, with known truth: healthy and 0.3 mm outer,
+/// inner and ball defects at 600, 1200 and 1800 r/min, background noise 0.2, 3 and 8 m/s²,
+/// sampled at 12 kHz and at the library's 25.6 kHz (432 records). The worst outcome of a
+/// rule is a confident wrong class, so no defect record may be named another defect: a
+/// record whose lines the noise buries reads "normal" or "abnormal, no defect family".
+/// The model's healthy bearing is not silent: its varying compliance shakes it at the
+/// ball-pass frequency of the outer race (VC = Z·FTF = BPFO), which at the higher speeds
+/// and the lowest noise can stand in the envelope as an outer race's line does; so a
+/// healthy record may read "outer race", and never another class. Measured: 387 of 432
+/// named as injected, no defect record given another defect's class, one healthy record
+/// (the 6205 at 1800 r/min, 0.2 m/s², 25.6 kHz) read as outer race on its VC line.
+#[test]
+fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() {
+    use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
+    use rotorwatch::signatures::{LibrarySpec, SignatureClass, simulate_record};
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let catalogue = Catalogue::builtin();
+    let mut cases = Vec::new();
+    for rate in [12_000.0, 25_600.0] {
+        for name in [
+            "cwru-6205",
+            "cwru-6203",
+            "mfpt",
+            "femto",
+            "ims-za2115",
+            "paper",
+        ] {
+            for noise in [0.2, 3.0, 8.0] {
+                for rpm in [600.0, 1200.0, 1800.0] {
+                    for class in SignatureClass::ALL {
+                        cases.push((rate, name, noise, rpm, class));
+                    }
+                }
+            }
+        }
+    }
+    let next = AtomicUsize::new(0);
+    let outcomes: Mutex<Vec<(String, FaultClass, FaultClass)>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                let mut analyzer = Analyzer::new(Settings::default());
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(rate_hz, name, noise_rms, rpm, class)) = cases.get(i) else {
+                        break;
+                    };
+                    let spec = LibrarySpec {
+                        rate_hz,
+                        noise_rms,
+                        ..LibrarySpec::default()
+                    };
+                    let (x, fs) = simulate_record(
+                        &spec,
+                        rotorwatch::sim::params::PAPER_RIG,
+                        &catalogue,
+                        name,
+                        rpm,
+                        class,
+                        0.3e-3,
+                        40_000 + i as u64,
+                    )
+                    .unwrap();
+                    let r = analyzer.analyze(&x, fs, rpm / 60.0, catalogue.get(name).unwrap());
+                    let text = format!(
+                        "{name} {rpm} r/min {} noise {noise_rms} m/s² at {rate_hz} Hz: {}",
+                        class.sim_kind(),
+                        r.verdict.summary
+                    );
+                    outcomes
+                        .lock()
+                        .unwrap()
+                        .push((text, class.fault_class(), r.verdict.class));
+                }
+            });
+        }
+    });
+    let outcomes = outcomes.into_inner().unwrap();
+    let right = outcomes.iter().filter(|(_, t, v)| t == v).count();
+    let wrong: Vec<&String> = outcomes
+        .iter()
+        .filter(|(_, t, v)| {
+            t != v
+                && FaultClass::DEFECTS.contains(v)
+                && !(*t == FaultClass::Normal && *v == FaultClass::OuterRace)
+        })
+        .map(|(text, _, _)| text)
+        .collect();
+    let vc = outcomes
+        .iter()
+        .filter(|(_, t, v)| *t == FaultClass::Normal && *v == FaultClass::OuterRace)
+        .count();
+    for (text, t, v) in &outcomes {
+        if t != v {
+            println!("miss: {text}");
+        }
+    }
+    println!(
+        "injected class named on {right} of {}; wrong defect class on {}; healthy read as \
+         outer race on the VC line: {vc}",
+        outcomes.len(),
+        wrong.len()
+    );
+    assert_eq!(outcomes.len(), cases.len());
+    assert!(wrong.is_empty(), "{wrong:#?}");
+}

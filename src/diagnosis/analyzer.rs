@@ -809,18 +809,42 @@ fn decide(report: &mut Report, peak_threshold: f64) {
     let class = top.class;
     if class == FaultClass::Ball {
         let b = &report.bands[band_index];
-        let spin_lines = b.lines.iter().any(|l| {
+        let significant = |l: &&LineCheck| {
             l.class == FaultClass::Ball
                 && l.testable
                 && l.carrier_found
                 && l.evidence >= report.line_threshold
-                && match l.kind {
-                    LineKind::Harmonic { family, .. } | LineKind::Sideband { family, .. } => {
-                        family != Family::Ftf
-                    }
-                    LineKind::Shaft { .. } => false,
-                }
-        });
+        };
+        let of = |l: &LineCheck| match l.kind {
+            LineKind::Harmonic { family, .. } | LineKind::Sideband { family, .. } => Some(family),
+            LineKind::Shaft { .. } => None,
+        };
+        // The spin series: the ball's impacts on both races at 2xBSF, shown by its
+        // fundamental, two of its carriers, or a carrier with the cage's modulation (an
+        // FTF sideband beside a carrier that carries it; shaft-spaced combs of other
+        // sources do not put lines FTF apart). A line at BSF, or one higher harmonic of
+        // 2xBSF alone, is no such series:
+        // impacts once per spin revolution have a comb of harmonics whose second is
+        // 2xBSF, and at low orders such lines fall on other families' shaft sidebands
+        // (for the 6205, BSF at 2.357x beside BPFI − 3x at 2.415x).
+        let two_bsf = |l: &&LineCheck| of(l) == Some(Family::TwoBsf);
+        let spin_carriers: Vec<u32> = b
+            .lines
+            .iter()
+            .filter(significant)
+            .filter(two_bsf)
+            .filter_map(|l| match l.kind {
+                LineKind::Harmonic { h, .. } => Some(h),
+                _ => None,
+            })
+            .collect();
+        let spin_sidebands = b
+            .lines
+            .iter()
+            .filter(significant)
+            .filter(two_bsf)
+            .any(|l| matches!(l.kind, LineKind::Sideband { .. }));
+        let spin_lines = spin_carriers.contains(&1) || spin_carriers.len() >= 2 || spin_sidebands;
         let cage_lines = b
             .lines
             .iter()
@@ -840,14 +864,35 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         // for a third of the revolution: 2xFTF at half the fundamental). One FTF line
         // alone is a sinusoidal wobble at the cage rate, not that gating.
         if !spin_lines && cage_lines < 2 {
+            let only_cage = b
+                .lines
+                .iter()
+                .filter(significant)
+                .all(|l| of(l) == Some(Family::Ftf));
+            let spin_line = b
+                .lines
+                .iter()
+                .filter(significant)
+                .find(|l| of(l) == Some(Family::Bsf));
+            let summary = match spin_line {
+                _ if only_cage => format!(
+                    "abnormal, no defect family: one line at the cage frequency ({}) and no impact series; a ball carried through the load zone would show FTF harmonics or 2xBSF",
+                    top.carried_by.first().cloned().unwrap_or_default()
+                ),
+                Some(l) => format!(
+                    "abnormal, no defect family: a line at the ball spin frequency (BSF at {:.2} Hz, evidence {:.1}) and no 2xBSF series or cage modulation; impacts once per spin revolution would show its harmonic 2xBSF",
+                    l.found_hz, l.evidence
+                ),
+                None => format!(
+                    "abnormal, no defect family: ball lines ({}) without a 2xBSF series or cage modulation; a ball defect's impacts show 2xBSF or two of its harmonics",
+                    top.carried_by.join("; ")
+                ),
+            };
             report.verdict = Verdict {
                 class: FaultClass::Unclassified,
                 strength: None,
                 score: top.score,
-                summary: format!(
-                    "abnormal, no defect family: one line at the cage frequency ({}) and no impact series; a ball carried through the load zone would show FTF harmonics or 2xBSF",
-                    top.carried_by.first().cloned().unwrap_or_default()
-                ),
+                summary,
                 evidence,
             };
             return;
@@ -949,6 +994,46 @@ mod tests {
             })
             .collect();
         let r = verdict(&gated, "cwru-6205");
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+    }
+
+    #[test]
+    fn a_lone_spin_line_is_no_ball_defect_but_impacts_at_the_spin_rate_are() {
+        let f = Catalogue::builtin()
+            .get("cwru-6205")
+            .unwrap()
+            .orders()
+            .at(SHAFT_HZ);
+        // Noise whose level wobbles sinusoidally at BSF: one envelope line at BSF and no
+        // harmonic at 2xBSF.
+        let mut rng = Lcg::new(17);
+        let wobble: Vec<f32> = (0..120_000)
+            .map(|i| {
+                let t = i as f64 / FS;
+                let m = 1.0 + 0.3 * (std::f64::consts::TAU * f.bsf_hz * t).cos();
+                (m * rng.normal()) as f32
+            })
+            .collect();
+        let r = verdict(&wobble, "cwru-6205");
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::Unclassified,
+            "{}",
+            r.verdict.summary
+        );
+        assert!(
+            r.verdict.summary.contains("ball spin frequency"),
+            "{}",
+            r.verdict.summary
+        );
+        // Impacts once per spin revolution: BSF and its harmonics, 2xBSF among them.
+        let x = impulse_train(FS, 120_000, f.bsf_hz, 3_000.0, 0.05, 0.0, 19);
+        let mut rng = Lcg::new(23);
+        let impacts: Vec<f32> = x
+            .iter()
+            .map(|&v| (f64::from(v) + 0.02 * rng.normal()) as f32)
+            .collect();
+        let r = verdict(&impacts, "cwru-6205");
         assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
     }
 

@@ -571,7 +571,7 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
 /// The model's healthy bearing is not silent: its varying compliance shakes it at the
 /// ball-pass frequency of the outer race (VC = Z·FTF = BPFO), which at the higher speeds
 /// and the lowest noise can stand in the envelope as an outer race's line does; so a
-/// healthy record may read "outer race", and never another class. Measured: 387 of 432
+/// healthy record may read "outer race", and never another class. Measured: 389 of 432
 /// named as injected, no defect record given another defect's class, one healthy record
 /// (the 6205 at 1800 r/min, 0.2 m/s², 25.6 kHz) read as outer race on its VC line.
 #[test]

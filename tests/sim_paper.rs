@@ -506,6 +506,41 @@ fn simulate_json_summary_and_invalid_parameters() {
     }
 }
 
+/// The verdict on a 2 s record of the rotor model with bearing `name` and a 0.3 mm defect
+/// of `class` (healthy: none), 1 % cage slip and `noise_rms` m/s² of background, sampled
+/// at `rate_hz`.
+#[allow(clippy::too_many_arguments)]
+fn simulated_verdict(
+    analyzer: &mut rotorwatch::diagnosis::Analyzer,
+    catalogue: &Catalogue,
+    name: &str,
+    rate_hz: f64,
+    noise_rms: f64,
+    rpm: f64,
+    class: rotorwatch::signatures::SignatureClass,
+    seed: u64,
+) -> rotorwatch::diagnosis::Verdict {
+    let spec = rotorwatch::signatures::LibrarySpec {
+        rate_hz,
+        noise_rms,
+        ..Default::default()
+    };
+    let (x, fs) = rotorwatch::signatures::simulate_record(
+        &spec,
+        rotorwatch::sim::params::PAPER_RIG,
+        catalogue,
+        name,
+        rpm,
+        class,
+        0.3e-3,
+        seed,
+    )
+    .unwrap();
+    analyzer
+        .analyze(&x, fs, rpm / 60.0, catalogue.get(name).unwrap())
+        .verdict
+}
+
 /// Another bearing, with known truth: the fan-end 6203 of the CWRU rig, whose defect
 /// orders lie near whole numbers (BPFO 3.053x beside 3x, BPFI 4.947x beside 5x, 2xBSF
 /// 3.988x within a bin of 4x), put into the rotor model at the CWRU speeds and sampled at
@@ -517,41 +552,33 @@ fn simulate_json_summary_and_invalid_parameters() {
 #[test]
 fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_numbers() {
     use rotorwatch::diagnosis::{Analyzer, Settings};
-    use rotorwatch::signatures::{LibrarySpec, SignatureClass, simulate_record};
+    use rotorwatch::signatures::SignatureClass;
     let catalogue = Catalogue::builtin();
-    let bearing = catalogue.get("cwru-6203").unwrap();
     let mut analyzer = Analyzer::new(Settings::default());
     let (mut right, mut total) = (0usize, 0usize);
     let mut misses = Vec::new();
     for (ni, noise_rms) in [0.2, 3.0, 8.0].into_iter().enumerate() {
-        let spec = LibrarySpec {
-            rate_hz: 12_000.0,
-            noise_rms,
-            ..LibrarySpec::default()
-        };
         for (ri, rpm) in [1730.0, 1750.0, 1772.0, 1797.0].into_iter().enumerate() {
             for (ci, class) in SignatureClass::ALL.into_iter().enumerate() {
                 let seed = 20_000 + (ni * 100 + ri * 10 + ci) as u64;
-                let (x, fs) = simulate_record(
-                    &spec,
-                    rotorwatch::sim::params::PAPER_RIG,
+                let v = simulated_verdict(
+                    &mut analyzer,
                     &catalogue,
                     "cwru-6203",
+                    12_000.0,
+                    noise_rms,
                     rpm,
                     class,
-                    0.3e-3,
                     seed,
-                )
-                .unwrap();
-                let r = analyzer.analyze(&x, fs, rpm / 60.0, bearing);
+                );
                 total += 1;
                 let line = format!(
                     "6203 {rpm} r/min {} noise {noise_rms} m/s²: {}",
                     class.sim_kind(),
-                    r.verdict.summary
+                    v.summary
                 );
                 println!("{line}");
-                if r.verdict.class == class.fault_class() {
+                if v.class == class.fault_class() {
                     right += 1;
                 } else {
                     misses.push(line);
@@ -577,7 +604,7 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
 #[test]
 fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() {
     use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
-    use rotorwatch::signatures::{LibrarySpec, SignatureClass, simulate_record};
+    use rotorwatch::signatures::SignatureClass;
     use std::sync::Mutex;
     use std::sync::atomic::{AtomicUsize, Ordering};
     let catalogue = Catalogue::builtin();
@@ -611,32 +638,25 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
                     let Some(&(rate_hz, name, noise_rms, rpm, class)) = cases.get(i) else {
                         break;
                     };
-                    let spec = LibrarySpec {
-                        rate_hz,
-                        noise_rms,
-                        ..LibrarySpec::default()
-                    };
-                    let (x, fs) = simulate_record(
-                        &spec,
-                        rotorwatch::sim::params::PAPER_RIG,
+                    let v = simulated_verdict(
+                        &mut analyzer,
                         &catalogue,
                         name,
+                        rate_hz,
+                        noise_rms,
                         rpm,
                         class,
-                        0.3e-3,
                         40_000 + i as u64,
-                    )
-                    .unwrap();
-                    let r = analyzer.analyze(&x, fs, rpm / 60.0, catalogue.get(name).unwrap());
+                    );
                     let text = format!(
                         "{name} {rpm} r/min {} noise {noise_rms} m/s² at {rate_hz} Hz: {}",
                         class.sim_kind(),
-                        r.verdict.summary
+                        v.summary
                     );
                     outcomes
                         .lock()
                         .unwrap()
-                        .push((text, class.fault_class(), r.verdict.class));
+                        .push((text, class.fault_class(), v.class));
                 }
             });
         }

@@ -823,42 +823,33 @@ fn decide(report: &mut Report, peak_threshold: f64) {
         // fundamental, two of its carriers, or a carrier with the cage's modulation (an
         // FTF sideband beside a carrier that carries it; shaft-spaced combs of other
         // sources do not put lines FTF apart). A line at BSF, or one higher harmonic of
-        // 2xBSF alone, is no such series:
-        // impacts once per spin revolution have a comb of harmonics whose second is
-        // 2xBSF, and at low orders such lines fall on other families' shaft sidebands
-        // (for the 6205, BSF at 2.357x beside BPFI − 3x at 2.415x).
-        let two_bsf = |l: &&LineCheck| of(l) == Some(Family::TwoBsf);
-        let spin_carriers: Vec<u32> = b
-            .lines
-            .iter()
-            .filter(significant)
-            .filter(two_bsf)
-            .filter_map(|l| match l.kind {
-                LineKind::Harmonic { h, .. } => Some(h),
-                _ => None,
-            })
-            .collect();
-        let spin_sidebands = b
-            .lines
-            .iter()
-            .filter(significant)
-            .filter(two_bsf)
-            .any(|l| matches!(l.kind, LineKind::Sideband { .. }));
-        let spin_lines = spin_carriers.contains(&1) || spin_carriers.len() >= 2 || spin_sidebands;
-        let cage_lines = b
-            .lines
-            .iter()
-            .filter(|l| {
-                matches!(
-                    l.kind,
-                    LineKind::Harmonic {
-                        family: Family::Ftf,
-                        ..
-                    }
-                ) && l.testable
-                    && l.evidence >= report.line_threshold
-            })
-            .count();
+        // 2xBSF alone, is no such series: impacts once per spin revolution have a comb
+        // of harmonics whose second is 2xBSF, and at low orders such lines fall on other
+        // families' shaft sidebands (for the 6205, BSF at 2.357x beside BPFI − 3x at
+        // 2.415x).
+        let (mut spin_carriers, mut spin_fundamental, mut spin_sideband) = (0, false, false);
+        let mut cage_lines = 0;
+        for l in b.lines.iter().filter(significant) {
+            match l.kind {
+                LineKind::Harmonic {
+                    family: Family::TwoBsf,
+                    h,
+                } => {
+                    spin_carriers += 1;
+                    spin_fundamental |= h == 1;
+                }
+                LineKind::Sideband {
+                    family: Family::TwoBsf,
+                    ..
+                } => spin_sideband = true,
+                LineKind::Harmonic {
+                    family: Family::Ftf,
+                    ..
+                } => cage_lines += 1,
+                _ => {}
+            }
+        }
+        let spin_lines = spin_fundamental || spin_carriers >= 2 || spin_sideband;
         // The load zone gates a ball's impacts once per cage revolution: a pulse-shaped
         // modulation, whose Fourier series has more than one FTF harmonic (a gate open
         // for a third of the revolution: 2xFTF at half the fundamental). One FTF line
@@ -956,6 +947,19 @@ mod tests {
         assert_eq!(r.verdict.class, FaultClass::Normal, "{}", r.verdict.summary);
     }
 
+    /// White noise whose level wobbles sinusoidally (±30 %) at `hz`: one envelope line
+    /// at `hz` and no harmonics of it.
+    fn wobbling_noise(hz: f64, seed: u64) -> Vec<f32> {
+        let mut rng = Lcg::new(seed);
+        (0..120_000)
+            .map(|i| {
+                let t = i as f64 / FS;
+                let m = 1.0 + 0.3 * (std::f64::consts::TAU * hz * t).cos();
+                (m * rng.normal()) as f32
+            })
+            .collect()
+    }
+
     #[test]
     fn a_lone_cage_line_is_no_ball_defect_but_a_gated_series_is() {
         let f = Catalogue::builtin()
@@ -965,15 +969,7 @@ mod tests {
             .at(SHAFT_HZ);
         // Noise whose level wobbles sinusoidally once per cage revolution: one envelope
         // line at FTF and no harmonics.
-        let mut rng = Lcg::new(11);
-        let wobble: Vec<f32> = (0..120_000)
-            .map(|i| {
-                let t = i as f64 / FS;
-                let m = 1.0 + 0.3 * (std::f64::consts::TAU * f.ftf_hz * t).cos();
-                (m * rng.normal()) as f32
-            })
-            .collect();
-        let r = verdict(&wobble, "cwru-6205");
+        let r = verdict(&wobbling_noise(f.ftf_hz, 11), "cwru-6205");
         assert_eq!(
             r.verdict.class,
             FaultClass::Unclassified,
@@ -1006,15 +1002,7 @@ mod tests {
             .at(SHAFT_HZ);
         // Noise whose level wobbles sinusoidally at BSF: one envelope line at BSF and no
         // harmonic at 2xBSF.
-        let mut rng = Lcg::new(17);
-        let wobble: Vec<f32> = (0..120_000)
-            .map(|i| {
-                let t = i as f64 / FS;
-                let m = 1.0 + 0.3 * (std::f64::consts::TAU * f.bsf_hz * t).cos();
-                (m * rng.normal()) as f32
-            })
-            .collect();
-        let r = verdict(&wobble, "cwru-6205");
+        let r = verdict(&wobbling_noise(f.bsf_hz, 17), "cwru-6205");
         assert_eq!(
             r.verdict.class,
             FaultClass::Unclassified,

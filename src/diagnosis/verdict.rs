@@ -147,19 +147,16 @@ pub fn score_class(
     // into BPFI ± 1x as into BPFI). Only the fundamental: a higher harmonic's window can
     // catch one tooth of another source's comb of shaft-spaced lines (another bearing's
     // BPFI ± k·1x), and then both sidebands, found beside it, are teeth too.
-    let upper = |f: Family, h: u32| {
+    let fundamental_sideband = |f: Family, s: i32| {
         own.iter().any(|l| {
-            matches!(l.kind, LineKind::Sideband { family, h: k, side: 1, .. }
-                if family == f && k == h)
+            matches!(l.kind, LineKind::Sideband { family, h: 1, side, .. }
+                if family == f && side == s)
         })
     };
     let modulated = own.iter().any(|l| match l.kind {
-        LineKind::Sideband {
-            family,
-            h: 1,
-            side: -1,
-            ..
-        } => upper(family, 1),
+        LineKind::Sideband { family, h: 1, .. } => {
+            fundamental_sideband(family, -1) && fundamental_sideband(family, 1)
+        }
         _ => false,
     });
     if !(fundamental || carriers >= 2 || modulated) {

@@ -191,6 +191,57 @@ fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect(
     );
 }
 
+/// Another sensor position: the base accelerometer (BA) of the drive-end fault records,
+/// analysed as the drive-end 6205 by the same rule. The path from the bearing to the base
+/// is longer and passes more joints, so the impacts arrive weaker and with other
+/// resonances, and a record may fall to "normal"; it must never be given another
+/// defect's class. Measured: inner race 9 of 9, outer race 6 of 9 (197–199 normal, as on
+/// the drive end), ball 5 of 9 (185–187, 222, 223; 118–120 and 224 normal), no wrong
+/// class.
+#[test]
+fn the_base_accelerometer_reads_the_drive_end_fault_by_the_same_rule_and_never_as_another() {
+    let Some(cwru) = data("cwru") else {
+        return;
+    };
+    let mut analyzer = Analyzer::new(Settings::default());
+    let mut t = Tally::default();
+    for row in manifest(&cwru) {
+        if !row["channels"].split(';').any(|c| c.trim() == "BA") || !row["dataset"].contains("DE") {
+            continue;
+        }
+        let r = analyse(
+            &mut analyzer,
+            &cwru.join(&row["file"]),
+            "BA",
+            num(&row, "fs_hz"),
+            num(&row, "rpm"),
+            "cwru-6205",
+            Some(12_000.0),
+        );
+        t.add(&row["file"], truth(&row["fault"]), &r);
+    }
+    t.print("CWRU base accelerometer, analysed as the drive-end 6205");
+    let seen: usize = t.confusion.values().sum();
+    assert!(
+        seen > 0,
+        "no record with a BA channel in {}",
+        cwru.display()
+    );
+    for class in [
+        FaultClass::InnerRace,
+        FaultClass::OuterRace,
+        FaultClass::Ball,
+    ] {
+        let (right, total) = t.correct(class);
+        println!("BA {}: {right}/{total}", class.id());
+    }
+    assert_eq!(
+        t.wrong_class(),
+        0,
+        "records given another defect's class on the BA channel"
+    );
+}
+
 /// The same machines at other sample rates: every 12 kHz drive-end record of the CWRU set
 /// brought to 24 kHz and to 48 kHz (the rate of CWRU's 48k sets), by one or two stages of
 /// zero-stuffing and a low-pass at 0.24 of the new rate (a 255-tap Kaiser FIR with 90 dB

@@ -506,12 +506,13 @@ fn simulate_json_summary_and_invalid_parameters() {
     }
 }
 
-/// The verdict on a 2 s record of the rotor model with bearing `name` and a 0.3 mm defect
-/// of `class` (healthy: none), 1 % cage slip and `noise_rms` m/s² of background, sampled
-/// at `rate_hz`.
+/// The verdict on a 2 s record of the rotor model `model` (TOML text) with bearing `name`
+/// and a 0.3 mm defect of `class` (healthy: none), 1 % cage slip and `noise_rms` m/s² of
+/// background, sampled at `rate_hz`.
 #[allow(clippy::too_many_arguments)]
 fn simulated_verdict(
     analyzer: &mut rotorwatch::diagnosis::Analyzer,
+    model: &str,
     catalogue: &Catalogue,
     name: &str,
     rate_hz: f64,
@@ -526,14 +527,7 @@ fn simulated_verdict(
         ..Default::default()
     };
     let (x, fs) = rotorwatch::signatures::simulate_record(
-        &spec,
-        rotorwatch::sim::params::PAPER_RIG,
-        catalogue,
-        name,
-        rpm,
-        class,
-        0.3e-3,
-        seed,
+        &spec, model, catalogue, name, rpm, class, 0.3e-3, seed,
     )
     .unwrap();
     analyzer
@@ -563,6 +557,7 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
                 let seed = 20_000 + (ni * 100 + ri * 10 + ci) as u64;
                 let v = simulated_verdict(
                     &mut analyzer,
+                    rotorwatch::sim::params::PAPER_RIG,
                     &catalogue,
                     "cwru-6203",
                     12_000.0,
@@ -640,6 +635,7 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
                     };
                     let v = simulated_verdict(
                         &mut analyzer,
+                        rotorwatch::sim::params::PAPER_RIG,
                         &catalogue,
                         name,
                         rate_hz,
@@ -688,5 +684,102 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
         wrong.len()
     );
     assert_eq!(outcomes.len(), cases.len());
+    assert!(wrong.is_empty(), "{wrong:#?}");
+}
+
+/// Outer-race defects away from the load zone, with known truth: the CWRU set seeds them
+/// at 6 o'clock (in the load zone, which gravity puts at the bottom), 3 o'clock and
+/// 12 o'clock (Smith & Randall 2015, sec. 4), and a real plant has them anywhere. Every
+/// catalogue bearing in the rotor model with a 0.3 mm outer-race defect 45°, 90° and 180°
+/// from the load-zone centre, at 600, 1200 and 1800 r/min, under 0.2, 3 and 8 m/s² of
+/// background, sampled at 12 kHz (162 records). Out of the load zone the rolling elements
+/// pass the defect unloaded and strike it weakly or not at all, so the record may read
+/// "normal" or "abnormal, no defect family"; it must never be named an inner-race or ball
+/// defect. Measured: see the printed tally (the closing note and README give it).
+#[test]
+fn outer_race_defects_out_of_the_load_zone_are_never_named_another_defect() {
+    use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
+    use rotorwatch::signatures::SignatureClass;
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let catalogue = Catalogue::builtin();
+    let at_zero = "angle_from_load_zone = 0.0";
+    assert!(
+        rotorwatch::sim::params::PAPER_RIG.contains(at_zero),
+        "the shipped model sets the outer-race defect's angle"
+    );
+    let mut cases = Vec::new();
+    for (clock, angle) in [("4:30", 45f64), ("3:00", 90.0), ("12:00", 180.0)] {
+        let model = rotorwatch::sim::params::PAPER_RIG.replace(
+            at_zero,
+            &format!("angle_from_load_zone = {}", angle.to_radians()),
+        );
+        for name in [
+            "cwru-6205",
+            "cwru-6203",
+            "mfpt",
+            "femto",
+            "ims-za2115",
+            "paper",
+        ] {
+            for noise in [0.2, 3.0, 8.0] {
+                for rpm in [600.0, 1200.0, 1800.0] {
+                    cases.push((clock, model.clone(), name, noise, rpm));
+                }
+            }
+        }
+    }
+    let next = AtomicUsize::new(0);
+    let outcomes: Mutex<Vec<(String, &str, FaultClass)>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                let mut analyzer = Analyzer::new(Settings::default());
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some((clock, model, name, noise_rms, rpm)) = cases.get(i) else {
+                        break;
+                    };
+                    let v = simulated_verdict(
+                        &mut analyzer,
+                        model,
+                        &catalogue,
+                        name,
+                        12_000.0,
+                        *noise_rms,
+                        *rpm,
+                        SignatureClass::Outer,
+                        50_000 + i as u64,
+                    );
+                    let text = format!(
+                        "{name} outer race at {clock} {rpm} r/min noise {noise_rms} m/s²: {}",
+                        v.summary
+                    );
+                    outcomes.lock().unwrap().push((text, *clock, v.class));
+                }
+            });
+        }
+    });
+    let outcomes = outcomes.into_inner().unwrap();
+    assert_eq!(outcomes.len(), cases.len());
+    for clock in ["4:30", "3:00", "12:00"] {
+        let mut tally: std::collections::BTreeMap<&str, usize> = Default::default();
+        for (_, c, v) in &outcomes {
+            if *c == clock {
+                *tally.entry(v.id()).or_default() += 1;
+            }
+        }
+        println!("outer race at {clock}: {tally:?}");
+    }
+    let wrong: Vec<&String> = outcomes
+        .iter()
+        .filter(|(_, _, v)| FaultClass::DEFECTS.contains(v) && *v != FaultClass::OuterRace)
+        .map(|(text, _, _)| text)
+        .collect();
+    for (text, _, v) in &outcomes {
+        if *v != FaultClass::OuterRace {
+            println!("not outer: {text}");
+        }
+    }
     assert!(wrong.is_empty(), "{wrong:#?}");
 }

@@ -513,11 +513,14 @@ fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) 
 }
 
 /// Evidence of a line at `hz` (± slip) in a raw periodogram (2 degrees of freedom per
-/// bin), against the median of the bins within ±25 % around it.
+/// bin), against the median of the bins within ±25 % around it. The window holds the
+/// bins whose centres lie within the tolerance: rounding it outwards would let in a bin
+/// more than two bins from the line (at 0.5 Hz bins and FTF 8.87 Hz, the one at 10.0 Hz),
+/// and a chance peak there would read as the line.
 fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut Vec<f32>) -> f64 {
     let tol = (slip * hz).max(1.5 * df);
-    let lo = ((hz - tol) / df).floor().max(1.0) as usize;
-    let hi = ((hz + tol) / df).ceil() as usize;
+    let lo = ((hz - tol) / df).ceil().max(1.0) as usize;
+    let hi = ((hz + tol) / df).floor() as usize;
     let span = ((0.25 * hz / df) as usize).max(10);
     if hi + span >= power.len() || lo <= span / 2 {
         return 0.0;
@@ -958,6 +961,32 @@ mod tests {
                 (m * rng.normal()) as f32
             })
             .collect()
+    }
+
+    #[test]
+    fn a_raw_line_counts_only_within_its_tolerance() {
+        // A periodogram of 0.5 Hz bins with an exponential-looking floor, and FTF at
+        // 8.87 Hz: the tolerance (1.5 bins) covers 8.12–9.62 Hz, so the bins at 8.5, 9.0
+        // and 9.5 Hz.
+        let mut rng = Lcg::new(5);
+        let floor: Vec<f32> = (0..200)
+            .map(|_| (-(rng.uniform().max(1e-9)).ln()) as f32)
+            .collect();
+        let mut scratch = Vec::new();
+        let with_spike = |bin: usize| {
+            let mut p = floor.clone();
+            p[bin] = 60.0;
+            p
+        };
+        let inside = raw_line_evidence(&with_spike(18), 0.5, 8.87, 0.02, &mut scratch);
+        let outside = raw_line_evidence(&with_spike(20), 0.5, 8.87, 0.02, &mut scratch);
+        let none = raw_line_evidence(&floor, 0.5, 8.87, 0.02, &mut scratch);
+        assert!(inside > 8.0, "a line at 9.0 Hz: evidence {inside}");
+        assert!(
+            outside < 3.0,
+            "a peak at 10.0 Hz, 2.3 bins off: evidence {outside}"
+        );
+        assert!(none < 3.0, "the floor alone: evidence {none}");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! [`Analyzer`] keeps its FFT plans and buffers, so one per thread analyses window after
 //! window without planning again.
 
-use super::evidence::{evidence, mean_from_median};
+use super::evidence::{FloorEstimate, evidence_over_floor, mean_from_median};
 use super::lines::{LineCheck, LineKind, SearchSettings, check_lines};
 use super::speed::estimate_shaft_hz;
 use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
@@ -503,10 +503,19 @@ fn strongest_peaks(ses: &EnvelopeSpectrum, max_hz: f64, scratch: &mut Vec<f32>) 
                 return None;
             }
             let ratio = p.height / mean_from_median(m, ses.dof);
+            let floor = FloorEstimate {
+                bins: hi - lo,
+                hann: true,
+            };
             Some(SesPeak {
                 hz: p.position * ses.df_hz,
                 snr_db: 10.0 * ratio.max(1e-12).log10(),
-                evidence: evidence(ratio, ses.dof, limit.saturating_sub(first).max(1)),
+                evidence: evidence_over_floor(
+                    ratio,
+                    ses.dof,
+                    limit.saturating_sub(first).max(1),
+                    floor,
+                ),
             })
         })
         .collect()
@@ -529,11 +538,16 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
     scratch.clear();
     scratch.extend_from_slice(&power[lo.saturating_sub(span).max(1)..lo]);
     scratch.extend_from_slice(&power[hi + 1..hi + 1 + span]);
+    let floor = FloorEstimate {
+        bins: scratch.len(),
+        hann: false,
+    };
     let m = f64::from(median_in_place(scratch));
     if m <= 0.0 {
         return 0.0;
     }
-    evidence(f64::from(peak) / mean_from_median(m, 2.0), 2.0, hi + 1 - lo)
+    let ratio = f64::from(peak) / mean_from_median(m, 2.0);
+    evidence_over_floor(ratio, 2.0, hi + 1 - lo, floor)
 }
 
 /// Whether a bearing line sits on a significant shaft harmonic, which then proves nothing
@@ -963,6 +977,37 @@ mod tests {
             .collect()
     }
 
+    /// Windows of pure Gaussian noise, as the daemon sees them (2.56 s at 25.6 kHz, the
+    /// paper's bearing at 600 and 1000 r/min) and as a CWRU record is (10 s at 12 kHz):
+    /// the analysis is built to cry wolf about once in a thousand healthy windows (the
+    /// family-wise false-alarm probability of its lines, and as much again for its
+    /// unexplained peaks), so at most 4 of 1,200 may read anything but normal.
+    /// Measured: 1 of 1,200 (a weak inner race on the CWRU-like record). Against a floor
+    /// taken as known rather than estimated, the same windows read otherwise 7 times.
+    #[test]
+    fn pure_noise_reads_normal_at_the_designed_false_alarm_rate() {
+        let cat = Catalogue::builtin();
+        let mut rng = Lcg::new(7);
+        let mut misses = Vec::new();
+        let mut analyzer = Analyzer::new(Settings::default());
+        for (name, fs, rpm, len) in [
+            ("paper", 25_600.0, 600.0, 65_536usize),
+            ("paper", 25_600.0, 1000.0, 65_536),
+            ("cwru-6205", 12_000.0, 1797.0, 121_000),
+        ] {
+            let bearing = cat.get(name).unwrap();
+            for _ in 0..400 {
+                let x: Vec<f32> = (0..len).map(|_| rng.normal() as f32).collect();
+                let r = analyzer.analyze(&x, fs, rpm / 60.0, bearing);
+                if r.verdict.class != FaultClass::Normal {
+                    misses.push(format!("{name} {rpm} r/min: {}", r.verdict.summary));
+                }
+            }
+        }
+        println!("{} of 1200 not normal: {misses:#?}", misses.len());
+        assert!(misses.len() <= 4, "{misses:#?}");
+    }
+
     #[test]
     fn a_raw_line_counts_only_within_its_tolerance() {
         // A periodogram of 0.5 Hz bins with an exponential-looking floor, and FTF at
@@ -975,7 +1020,7 @@ mod tests {
         let mut scratch = Vec::new();
         let with_spike = |bin: usize| {
             let mut p = floor.clone();
-            p[bin] = 60.0;
+            p[bin] = 300.0;
             p
         };
         let inside = raw_line_evidence(&with_spike(18), 0.5, 8.87, 0.02, &mut scratch);

@@ -7,6 +7,15 @@
 //! with r = peak / floor mean and Q the regularised upper incomplete gamma function. The
 //! evidence is −log10 of that probability: 3 means one chance in a thousand, whatever the
 //! record, the band or the resolution.
+//!
+//! The floor's mean is not known, though: it is estimated from the median of the bins
+//! around the window, and a floor estimated a little low makes every peak look stronger.
+//! Far in the tail this matters a great deal (at a ratio of 13, a floor 10 % low
+//! multiplies the probability by e^1.3). So the ratio is held against its distribution
+//! with the floor estimated: peak and floor are independent Gamma variables, and their
+//! ratio follows Fisher's F(ν, ν_f), where ν_f, the floor's degrees of freedom, follow
+//! from the number of bins the median reads, the median's efficiency for a Gamma
+//! population, and the correlation of neighbouring bins under a Hann window.
 
 /// ln Γ(x) for x > 0 (Lanczos, g = 7, 9 terms; relative error below 1e-13).
 pub fn ln_gamma(x: f64) -> f64 {
@@ -95,15 +104,127 @@ pub fn mean_from_median(median: f64, dof: f64) -> f64 {
     median / (t * t * t)
 }
 
+/// ln I_x(p, q), the log of the regularised incomplete beta function, accurate far into
+/// the lower tail (small x), by its continued fraction (modified Lentz).
+pub fn ln_beta_i(p: f64, q: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if x >= 1.0 {
+        return 0.0;
+    }
+    let ln_front = p * x.ln() + q * (-x).ln_1p() - (ln_gamma(p) + ln_gamma(q) - ln_gamma(p + q));
+    if x < (p + 1.0) / (p + q + 2.0) {
+        ln_front + beta_cf(p, q, x).ln() - p.ln()
+    } else {
+        let upper = (ln_front + beta_cf(q, p, 1.0 - x).ln() - q.ln()).exp();
+        (1.0 - upper).max(1e-300).ln()
+    }
+}
+
+fn beta_cf(a: f64, b: f64, x: f64) -> f64 {
+    let tiny = 1e-300;
+    let (qab, qap, qam) = (a + b, a + 1.0, a - 1.0);
+    let mut c = 1.0;
+    let mut d = 1.0 - qab * x / qap;
+    if d.abs() < tiny {
+        d = tiny;
+    }
+    d = 1.0 / d;
+    let mut h = d;
+    for m in 1..2000 {
+        let m = f64::from(m);
+        let m2 = 2.0 * m;
+        let aa = m * (b - m) * x / ((qam + m2) * (a + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < tiny {
+            d = tiny;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < tiny {
+            c = tiny;
+        }
+        d = 1.0 / d;
+        h *= d * c;
+        let aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < tiny {
+            d = tiny;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < tiny {
+            c = tiny;
+        }
+        d = 1.0 / d;
+        let del = d * c;
+        h *= del;
+        if (del - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    h
+}
+
+/// How the floor a peak is held against was estimated: the median of `bins` bins of
+/// the same spectrum, formed with a Hann window (`hann`: neighbouring bins correlated)
+/// or with none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorEstimate {
+    /// Bins the median read.
+    pub bins: usize,
+    /// Whether the spectrum was formed with a Hann window.
+    pub hann: bool,
+}
+
+/// Degrees of freedom of a floor mean estimated as `floor` says, from bins of `dof`
+/// degrees of freedom each: those of a Gamma estimate with the same relative variance.
+/// The median of M bins of a Gamma(a) population (mean 1) has the relative variance
+/// 1/(4·M·(f(m)·m)²), f the density and m the median (2.1/M for the exponential, against
+/// 1/M for the mean: the median reads half as many bins' worth); a Hann window correlates
+/// a bin with its neighbours (|ρ|² = 4/9 for the next, 1/36 for the one after), which
+/// multiplies the variance of an estimate from many bins by 1 + 2·(4/9 + 1/36).
+pub fn floor_dof(dof: f64, floor: FloorEstimate) -> f64 {
+    let a = (dof / 2.0).max(0.5);
+    let t = 1.0 - 1.0 / (9.0 * a);
+    let m = t * t * t;
+    let ln_fm_m = a * a.ln() + a * m.ln() - a * m - ln_gamma(a);
+    let per_bin = 0.25 * (-2.0 * ln_fm_m).exp();
+    let correlation = if floor.hann {
+        1.0 + 2.0 * (4.0 / 9.0 + 1.0 / 36.0)
+    } else {
+        1.0
+    };
+    2.0 * floor.bins.max(1) as f64 / (per_bin * correlation)
+}
+
+/// Evidence (−log10 probability) that a peak of `ratio` times the floor, the largest of
+/// `window_bins` bins with `dof` degrees of freedom each, is not the floor alone, with the
+/// floor estimated as `floor` says (module documentation). Capped at 300.
+pub fn evidence_over_floor(ratio: f64, dof: f64, window_bins: usize, floor: FloorEstimate) -> f64 {
+    if ratio.is_nan() || ratio <= 0.0 {
+        return 0.0;
+    }
+    let a = dof / 2.0;
+    let b = floor_dof(dof, floor) / 2.0;
+    // P(F(2a, 2b) > r) = I_x(b, a) with x = b / (b + a·r).
+    let ln_q = ln_beta_i(b, a, b / (b + a * ratio));
+    window_evidence(ln_q, window_bins)
+}
+
 /// Evidence (−log10 probability) that a peak of `ratio` times the floor mean, the largest
-/// of `window_bins` bins with `dof` degrees of freedom each, is not the floor alone.
-/// Capped at 300.
+/// of `window_bins` bins with `dof` degrees of freedom each, is not the floor alone, the
+/// floor's mean being known. Capped at 300.
 pub fn evidence(ratio: f64, dof: f64, window_bins: usize) -> f64 {
     if ratio.is_nan() || ratio <= 0.0 {
         return 0.0;
     }
     let a = dof / 2.0;
-    let ln_q = ln_gamma_q(a, a * ratio);
+    window_evidence(ln_gamma_q(a, a * ratio), window_bins)
+}
+
+/// Evidence of the largest of `window_bins` bins, each over the level with probability
+/// exp(`ln_q`).
+fn window_evidence(ln_q: f64, window_bins: usize) -> f64 {
     let w = window_bins.max(1) as f64;
     // p_window = 1 − (1 − q)^W; for small q this is W·q.
     let q = ln_q.exp();
@@ -164,6 +285,76 @@ mod tests {
     }
 
     #[test]
+    fn the_incomplete_beta_matches_closed_forms() {
+        // I_x(1, q) = 1 − (1 − x)^q and I_x(p, 1) = x^p.
+        for (q, x) in [(3.0f64, 0.2f64), (40.0, 0.01), (0.5, 0.9)] {
+            let want = (1.0 - (1.0 - x).powf(q)).ln();
+            assert!((ln_beta_i(1.0, q, x) - want).abs() < 1e-9, "q={q} x={x}");
+        }
+        for (p, x) in [(2.0f64, 0.3f64), (50.0, 0.5), (7.5, 0.99)] {
+            assert!(
+                (ln_beta_i(p, 1.0, x) - p * x.ln()).abs() < 1e-9,
+                "p={p} x={x}"
+            );
+        }
+        // Far in the tail: I_x(200, 1) = x^200 with x = 0.01 is 1e-400.
+        assert!((ln_beta_i(200.0, 1.0, 0.01) - 200.0 * 0.01f64.ln()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_floor_of_many_bins_is_as_good_as_a_known_one() {
+        let many = FloorEstimate {
+            bins: 1_000_000,
+            hann: false,
+        };
+        for (r, dof, w) in [(8.0, 2.0, 5), (3.0, 38.0, 12), (20.0, 2.0, 1)] {
+            let known = evidence(r, dof, w);
+            let estimated = evidence_over_floor(r, dof, w, many);
+            assert!(
+                (known - estimated).abs() < 0.01 * known,
+                "{known} {estimated}"
+            );
+        }
+    }
+
+    /// The floor taken, as the analysis takes it, from the median of the bins around the
+    /// window: the evidence must keep its meaning. Held against a known floor instead, the
+    /// same peaks would pass evidence 3 several times as often as one in a thousand.
+    #[test]
+    fn evidence_is_calibrated_against_a_floor_estimated_from_a_median() {
+        let mut rng = Lcg::new(41);
+        let trials = 200_000usize;
+        for (dof, w, bins) in [(2usize, 5usize, 40usize), (2, 12, 90), (8, 5, 40)] {
+            let floor = FloorEstimate { bins, hann: false };
+            let (mut hits, mut naive) = (0usize, 0usize);
+            let mut around = vec![0f32; bins];
+            let draw =
+                |rng: &mut Lcg| (0..dof).map(|_| rng.normal().powi(2)).sum::<f64>() / dof as f64;
+            for _ in 0..trials {
+                let best = (0..w).map(|_| draw(&mut rng)).fold(0.0, f64::max);
+                for v in around.iter_mut() {
+                    *v = draw(&mut rng) as f32;
+                }
+                let m = f64::from(crate::dsp::peaks::median_in_place(&mut around));
+                let ratio = best / mean_from_median(m, dof as f64);
+                if evidence_over_floor(ratio, dof as f64, w, floor) >= 3.0 {
+                    hits += 1;
+                }
+                if evidence(ratio, dof as f64, w) >= 3.0 {
+                    naive += 1;
+                }
+            }
+            let rate = hits as f64 / trials as f64;
+            let naive = naive as f64 / trials as f64;
+            println!(
+                "dof {dof} window {w} floor {bins}: {rate:.5} (known-floor formula {naive:.5})"
+            );
+            assert!((0.0004..0.0016).contains(&rate), "false-alarm rate {rate}");
+            assert!(naive > 1.5 * rate, "the known-floor formula: {naive}");
+        }
+    }
+
+    #[test]
     fn median_to_mean() {
         // Exponential (dof 2): median ln 2.
         assert!((mean_from_median(std::f64::consts::LN_2, 2.0) - 1.0).abs() < 0.02);
@@ -181,6 +372,18 @@ mod properties {
         fn evidence_is_monotone(r in 0.5f64..60.0, dr in 0.01f64..5.0, dof in 2.0f64..80.0, w in 1usize..50) {
             prop_assert!(evidence(r + dr, dof, w) >= evidence(r, dof, w) - 1e-9);
             prop_assert!(evidence(r, dof, w + 5) <= evidence(r, dof, w) + 1e-9);
+        }
+
+        /// The same with an estimated floor; and a floor read from more bins is surer,
+        /// so the same peak is never weaker evidence over it, nor stronger than over a
+        /// known floor.
+        #[test]
+        fn evidence_over_an_estimated_floor_is_monotone(r in 0.5f64..60.0, dr in 0.01f64..5.0, dof in 2.0f64..80.0, w in 1usize..50, bins in 8usize..400, hann in any::<bool>()) {
+            let f = FloorEstimate { bins, hann };
+            let more = FloorEstimate { bins: bins + 20, hann };
+            prop_assert!(evidence_over_floor(r + dr, dof, w, f) >= evidence_over_floor(r, dof, w, f) - 1e-9);
+            prop_assert!(evidence_over_floor(r, dof, w, more) >= evidence_over_floor(r, dof, w, f) - 1e-9);
+            prop_assert!(evidence_over_floor(r, dof, w, f) <= evidence(r, dof, w) + 1e-6);
         }
     }
 }

@@ -12,7 +12,7 @@
 //! The shaft harmonics are tested too: they belong to no bearing class, but a line that
 //! coincides with one proves nothing about the bearing.
 
-use super::evidence::{evidence, mean_from_median};
+use super::evidence::{FloorEstimate, evidence_over_floor, mean_from_median};
 use super::verdict::FaultClass;
 use crate::bearing::{DefectFrequencies, Family};
 use crate::dsp::EnvelopeSpectrum;
@@ -295,12 +295,16 @@ fn test_window(
     if pos_hz < lo_hz - 0.25 * df || pos_hz > hi_hz + 0.25 * df {
         return w;
     }
-    let floor = local_floor(ses, lo, hi, centre, scratch);
+    let (floor, floor_bins) = local_floor(ses, lo, hi, centre, scratch);
     if floor > 0.0 {
         let ratio = peak.height.max(0.0) / floor;
         w.found_hz = peak.position * df;
         w.snr_db = 10.0 * ratio.max(1e-12).log10();
-        w.evidence = evidence(ratio, ses.dof, hi + 1 - lo);
+        let estimate = FloorEstimate {
+            bins: floor_bins,
+            hann: true,
+        };
+        w.evidence = evidence_over_floor(ratio, ses.dof, hi + 1 - lo, estimate);
     }
     w
 }
@@ -478,14 +482,15 @@ pub fn check_lines(
 }
 
 /// The mean of the floor around a search window, from the median of the bins on both
-/// sides (the window itself and a guard of two bins excluded).
+/// sides (the window itself and a guard of two bins excluded), and the number of bins
+/// the median read.
 fn local_floor(
     ses: &EnvelopeSpectrum,
     lo: usize,
     hi: usize,
     centre_hz: f64,
     scratch: &mut Vec<f32>,
-) -> f64 {
+) -> (f64, usize) {
     let df = ses.df_hz;
     let n = ses.power.len();
     let span = ((0.25 * centre_hz / df) as usize).clamp(20, 200);
@@ -501,11 +506,12 @@ fn local_floor(
     if right_hi > right_lo {
         scratch.extend_from_slice(&ses.power[right_lo..right_hi]);
     }
-    if scratch.len() < 8 {
-        return 0.0;
+    let bins = scratch.len();
+    if bins < 8 {
+        return (0.0, bins);
     }
     let m = f64::from(median_in_place(scratch));
-    mean_from_median(m, ses.dof)
+    (mean_from_median(m, ses.dof), bins)
 }
 
 #[cfg(test)]

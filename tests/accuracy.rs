@@ -250,10 +250,10 @@ fn the_base_accelerometer_reads_the_drive_end_fault_by_the_same_rule_and_never_a
 /// above the old Nyquist frequency (a real acquisition always has one). The kurtogram
 /// then sees two or four times the levels and bands it saw, the SES other lengths, and
 /// the rule must not name another defect class: a record may fall to "normal" or
-/// "unclassified", never to a wrong family. Measured: the same class on 30 of 33 records
-/// at 24 kHz (224, a ball defect whose lines sit beside a stronger unexplained one; 198,
-/// one FTF line just over the threshold; and 199 read "abnormal, no defect family") and
-/// on 32 of 33 at 48 kHz (198 "abnormal" on an unexplained 6.2 Hz line).
+/// "unclassified", never to a wrong family. Measured: the same class on 31 of 33 records
+/// at 24 kHz (224, lines of both ball and inner race; 199, unexplained lines at 10.0 and
+/// 502.7 Hz) and on 31 of 33 at 48 kHz (224, a lone BSF line; 198, an unexplained 6.2 Hz
+/// line), all read "abnormal, no defect family".
 #[test]
 fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
     let Some(cwru) = data("cwru") else {

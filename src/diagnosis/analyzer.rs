@@ -982,8 +982,9 @@ mod tests {
     /// the analysis is built to cry wolf about once in a thousand healthy windows (the
     /// family-wise false-alarm probability of its lines, and as much again for its
     /// unexplained peaks), so at most 4 of 1,200 may read anything but normal.
-    /// Measured: 1 of 1,200 (a weak inner race on the CWRU-like record). Against a floor
-    /// taken as known rather than estimated, the same windows read otherwise 7 times.
+    /// Measured: 1 of 1,200 ("abnormal" on an unexplained line, the paper bearing at
+    /// 1000 r/min). Against a floor taken as known rather than estimated, the same
+    /// windows read otherwise 7 times.
     #[test]
     fn pure_noise_reads_normal_at_the_designed_false_alarm_rate() {
         let cat = Catalogue::builtin();

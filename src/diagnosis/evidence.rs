@@ -374,16 +374,18 @@ mod properties {
             prop_assert!(evidence(r, dof, w + 5) <= evidence(r, dof, w) + 1e-9);
         }
 
-        /// The same with an estimated floor; and a floor read from more bins is surer,
-        /// so the same peak is never weaker evidence over it, nor stronger than over a
-        /// known floor.
+        /// The same with an estimated floor. And in the tail, where lines are judged (a
+        /// peak twice the floor or more), a floor read from more bins is surer, so the
+        /// same peak is never weaker evidence over it, nor stronger than over a known
+        /// floor. (Below the floor's mean it is the other way round: a surer floor makes
+        /// a low peak likelier, and the evidence there is near zero anyway.)
         #[test]
-        fn evidence_over_an_estimated_floor_is_monotone(r in 0.5f64..60.0, dr in 0.01f64..5.0, dof in 2.0f64..80.0, w in 1usize..50, bins in 8usize..400, hann in any::<bool>()) {
+        fn evidence_over_an_estimated_floor_is_monotone(r in 0.5f64..60.0, t in 2.0f64..60.0, dr in 0.01f64..5.0, dof in 2.0f64..80.0, w in 1usize..50, bins in 8usize..400, hann in any::<bool>()) {
             let f = FloorEstimate { bins, hann };
             let more = FloorEstimate { bins: bins + 20, hann };
             prop_assert!(evidence_over_floor(r + dr, dof, w, f) >= evidence_over_floor(r, dof, w, f) - 1e-9);
-            prop_assert!(evidence_over_floor(r, dof, w, more) >= evidence_over_floor(r, dof, w, f) - 1e-9);
-            prop_assert!(evidence_over_floor(r, dof, w, f) <= evidence(r, dof, w) + 1e-6);
+            prop_assert!(evidence_over_floor(t, dof, w, more) >= evidence_over_floor(t, dof, w, f) - 1e-9);
+            prop_assert!(evidence_over_floor(t, dof, w, f) <= evidence(t, dof, w) + 1e-6);
         }
     }
 }

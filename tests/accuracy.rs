@@ -141,6 +141,39 @@ fn cwru_and_mfpt_records_under_one_rule() {
     );
 }
 
+/// Every CWRU drive-end fault record that has `channel`, analysed on that channel as
+/// `bearing` and tallied against the drive-end truth; `each` sees every record's file,
+/// truth and report.
+fn tally_channel(
+    cwru: &std::path::Path,
+    channel: &str,
+    bearing: &str,
+    mut each: impl FnMut(&str, FaultClass, &Report),
+) -> Tally {
+    let mut analyzer = Analyzer::new(Settings::default());
+    let mut t = Tally::default();
+    for row in manifest(cwru) {
+        if !row["channels"].split(';').any(|c| c.trim() == channel)
+            || !row["dataset"].contains("DE")
+        {
+            continue;
+        }
+        let r = analyse(
+            &mut analyzer,
+            &cwru.join(&row["file"]),
+            channel,
+            num(&row, "fs_hz"),
+            num(&row, "rpm"),
+            bearing,
+            Some(12_000.0),
+        );
+        let seeded = truth(&row["fault"]);
+        each(&row["file"], seeded, &r);
+        t.add(&row["file"], seeded, &r);
+    }
+    t
+}
+
 /// The fan-end channel of the drive-end fault records, analysed as the fan-end bearing
 /// (the 6203, which is healthy in these records): what it shows is the other bearing's
 /// fault and the shaft. The 6203's defect orders lie near whole numbers and near the
@@ -155,28 +188,12 @@ fn the_fan_end_channel_does_not_read_the_drive_end_fault_as_its_own_race_defect(
     let Some(cwru) = data("cwru") else {
         return;
     };
-    let mut analyzer = Analyzer::new(Settings::default());
-    let mut t = Tally::default();
     let mut ball_on_other = Vec::new();
-    for row in manifest(&cwru) {
-        if !row["channels"].split(';').any(|c| c.trim() == "FE") || !row["dataset"].contains("DE") {
-            continue;
-        }
-        let r = analyse(
-            &mut analyzer,
-            &cwru.join(&row["file"]),
-            "FE",
-            num(&row, "fs_hz"),
-            num(&row, "rpm"),
-            "cwru-6203",
-            Some(12_000.0),
-        );
-        let seeded = truth(&row["fault"]);
+    let t = tally_channel(&cwru, "FE", "cwru-6203", |file, seeded, r| {
         if r.verdict.class == FaultClass::Ball && seeded != FaultClass::Ball {
-            ball_on_other.push(row["file"].clone());
+            ball_on_other.push(file.to_string());
         }
-        t.add(&row["file"], seeded, &r);
-    }
+    });
     t.print("CWRU fan-end channel, analysed as the fan-end 6203 (truth: the drive-end fault)");
     let race: usize = t
         .confusion
@@ -203,23 +220,7 @@ fn the_base_accelerometer_reads_the_drive_end_fault_by_the_same_rule_and_never_a
     let Some(cwru) = data("cwru") else {
         return;
     };
-    let mut analyzer = Analyzer::new(Settings::default());
-    let mut t = Tally::default();
-    for row in manifest(&cwru) {
-        if !row["channels"].split(';').any(|c| c.trim() == "BA") || !row["dataset"].contains("DE") {
-            continue;
-        }
-        let r = analyse(
-            &mut analyzer,
-            &cwru.join(&row["file"]),
-            "BA",
-            num(&row, "fs_hz"),
-            num(&row, "rpm"),
-            "cwru-6205",
-            Some(12_000.0),
-        );
-        t.add(&row["file"], truth(&row["fault"]), &r);
-    }
+    let t = tally_channel(&cwru, "BA", "cwru-6205", |_, _, _| {});
     t.print("CWRU base accelerometer, analysed as the drive-end 6205");
     let seen: usize = t.confusion.values().sum();
     assert!(

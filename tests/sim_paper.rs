@@ -535,6 +535,48 @@ fn simulated_verdict(
         .verdict
 }
 
+/// The catalogue bearings the simulation surveys put into the rotor model.
+const CATALOGUE_BEARINGS: [&str; 6] = [
+    "cwru-6205",
+    "cwru-6203",
+    "mfpt",
+    "femto",
+    "ims-za2115",
+    "paper",
+];
+
+/// `f(analyzer, i, case)` for every case, on two threads with an analyzer each; the
+/// results in the order of the cases.
+fn on_two_threads<C: Sync, T: Send>(
+    cases: &[C],
+    f: impl Fn(&mut rotorwatch::diagnosis::Analyzer, usize, &C) -> T + Sync,
+) -> Vec<T> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let done = Mutex::new(Vec::with_capacity(cases.len()));
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                let mut analyzer = rotorwatch::diagnosis::Analyzer::new(
+                    rotorwatch::diagnosis::Settings::default(),
+                );
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(case) = cases.get(i) else {
+                        break;
+                    };
+                    let r = f(&mut analyzer, i, case);
+                    done.lock().unwrap().push((i, r));
+                }
+            });
+        }
+    });
+    let mut done = done.into_inner().unwrap();
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, r)| r).collect()
+}
+
 /// Another bearing, with known truth: the fan-end 6203 of the CWRU rig, whose defect
 /// orders lie near whole numbers (BPFO 3.053x beside 3x, BPFI 4.947x beside 5x, 2xBSF
 /// 3.988x within a bin of 4x), put into the rotor model at the CWRU speeds and sampled at
@@ -608,21 +650,12 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
 /// (the 6205 at 1800 r/min, 0.2 m/s², 25.6 kHz) read as outer race on its VC line.
 #[test]
 fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() {
-    use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
+    use rotorwatch::diagnosis::FaultClass;
     use rotorwatch::signatures::SignatureClass;
-    use std::sync::Mutex;
-    use std::sync::atomic::{AtomicUsize, Ordering};
     let catalogue = Catalogue::builtin();
     let mut cases = Vec::new();
     for rate in [12_000.0, 25_600.0] {
-        for name in [
-            "cwru-6205",
-            "cwru-6203",
-            "mfpt",
-            "femto",
-            "ims-za2115",
-            "paper",
-        ] {
+        for name in CATALOGUE_BEARINGS {
             for noise in [0.2, 3.0, 8.0] {
                 for rpm in [600.0, 1200.0, 1800.0] {
                     for class in SignatureClass::ALL {
@@ -632,42 +665,28 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
             }
         }
     }
-    let next = AtomicUsize::new(0);
-    let outcomes: Mutex<Vec<(String, FaultClass, FaultClass)>> = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| {
-                let mut analyzer = Analyzer::new(Settings::default());
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(rate_hz, name, noise_rms, rpm, class)) = cases.get(i) else {
-                        break;
-                    };
-                    let v = simulated_verdict(
-                        &mut analyzer,
-                        rotorwatch::sim::params::PAPER_RIG,
-                        &catalogue,
-                        name,
-                        rate_hz,
-                        noise_rms,
-                        rpm,
-                        class,
-                        40_000 + i as u64,
-                    );
-                    let text = format!(
-                        "{name} {rpm} r/min {} noise {noise_rms} m/s² at {rate_hz} Hz: {}",
-                        class.sim_kind(),
-                        v.summary
-                    );
-                    outcomes
-                        .lock()
-                        .unwrap()
-                        .push((text, class.fault_class(), v.class));
-                }
-            });
-        }
-    });
-    let outcomes = outcomes.into_inner().unwrap();
+    let outcomes = on_two_threads(
+        &cases,
+        |analyzer, i, &(rate_hz, name, noise_rms, rpm, class)| {
+            let v = simulated_verdict(
+                analyzer,
+                rotorwatch::sim::params::PAPER_RIG,
+                &catalogue,
+                name,
+                rate_hz,
+                noise_rms,
+                rpm,
+                class,
+                40_000 + i as u64,
+            );
+            let text = format!(
+                "{name} {rpm} r/min {} noise {noise_rms} m/s² at {rate_hz} Hz: {}",
+                class.sim_kind(),
+                v.summary
+            );
+            (text, class.fault_class(), v.class)
+        },
+    );
     let right = outcomes.iter().filter(|(_, t, v)| t == v).count();
     let wrong: Vec<&String> = outcomes
         .iter()
@@ -708,69 +727,55 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
 /// defect. Measured: see the printed tally (the closing note and README give it).
 #[test]
 fn outer_race_defects_out_of_the_load_zone_are_never_named_another_defect() {
-    use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
+    use rotorwatch::diagnosis::FaultClass;
     use rotorwatch::signatures::SignatureClass;
-    use std::sync::Mutex;
-    use std::sync::atomic::{AtomicUsize, Ordering};
     let catalogue = Catalogue::builtin();
     let at_zero = "angle_from_load_zone = 0.0";
     assert!(
         rotorwatch::sim::params::PAPER_RIG.contains(at_zero),
         "the shipped model sets the outer-race defect's angle"
     );
+    let models: Vec<(&str, String)> = [("4:30", 45f64), ("3:00", 90.0), ("12:00", 180.0)]
+        .into_iter()
+        .map(|(clock, angle)| {
+            let model = rotorwatch::sim::params::PAPER_RIG.replace(
+                at_zero,
+                &format!("angle_from_load_zone = {}", angle.to_radians()),
+            );
+            (clock, model)
+        })
+        .collect();
     let mut cases = Vec::new();
-    for (clock, angle) in [("4:30", 45f64), ("3:00", 90.0), ("12:00", 180.0)] {
-        let model = rotorwatch::sim::params::PAPER_RIG.replace(
-            at_zero,
-            &format!("angle_from_load_zone = {}", angle.to_radians()),
-        );
-        for name in [
-            "cwru-6205",
-            "cwru-6203",
-            "mfpt",
-            "femto",
-            "ims-za2115",
-            "paper",
-        ] {
+    for (clock, model) in &models {
+        for name in CATALOGUE_BEARINGS {
             for noise in [0.2, 3.0, 8.0] {
                 for rpm in [600.0, 1200.0, 1800.0] {
-                    cases.push((clock, model.clone(), name, noise, rpm));
+                    cases.push((*clock, model.as_str(), name, noise, rpm));
                 }
             }
         }
     }
-    let next = AtomicUsize::new(0);
-    let outcomes: Mutex<Vec<(String, &str, FaultClass)>> = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| {
-                let mut analyzer = Analyzer::new(Settings::default());
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some((clock, model, name, noise_rms, rpm)) = cases.get(i) else {
-                        break;
-                    };
-                    let v = simulated_verdict(
-                        &mut analyzer,
-                        model,
-                        &catalogue,
-                        name,
-                        12_000.0,
-                        *noise_rms,
-                        *rpm,
-                        SignatureClass::Outer,
-                        50_000 + i as u64,
-                    );
-                    let text = format!(
-                        "{name} outer race at {clock} {rpm} r/min noise {noise_rms} m/s²: {}",
-                        v.summary
-                    );
-                    outcomes.lock().unwrap().push((text, *clock, v.class));
-                }
-            });
-        }
-    });
-    let outcomes = outcomes.into_inner().unwrap();
+    let outcomes = on_two_threads(
+        &cases,
+        |analyzer, i, &(clock, model, name, noise_rms, rpm)| {
+            let v = simulated_verdict(
+                analyzer,
+                model,
+                &catalogue,
+                name,
+                12_000.0,
+                noise_rms,
+                rpm,
+                SignatureClass::Outer,
+                50_000 + i as u64,
+            );
+            let text = format!(
+                "{name} outer race at {clock} {rpm} r/min noise {noise_rms} m/s²: {}",
+                v.summary
+            );
+            (text, clock, v.class)
+        },
+    );
     assert_eq!(outcomes.len(), cases.len());
     for clock in ["4:30", "3:00", "12:00"] {
         let mut tally: std::collections::BTreeMap<&str, usize> = Default::default();

@@ -5,7 +5,7 @@ global:
   evaluation_interval: 15s
   external_labels:
     # Names this Prometheus when several send to one global view (federation or
-    # remote write, see README "Running a fleet").
+    # remote write, see deploy/README.md "Running a fleet").
     site: demo
 
 rule_files:

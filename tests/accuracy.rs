@@ -124,8 +124,8 @@ fn cwru_and_mfpt_records_under_one_rule() {
          wrong defect class {}; MFPT: inner {m_ir}/{m_ir_n}, outer {m_or}/{m_or_n}",
         t.wrong_class()
     );
-    // What the rule achieves on the developer set today (measured; the issue's targets are
-    // inner 12/12 and outer 9/9, see the README's accuracy section for what stands).
+    // What the rule achieves on the developer set (the targets are inner 12/12 and outer
+    // 9/9; tests/benches/README.md gives what stands and why).
     if ir_n == 12 && or_n == 9 && ball_n == 12 {
         assert!(ir >= 9, "inner race {ir}/{ir_n}");
         assert!(or >= 6, "outer race {or}/{or_n}");

@@ -1,6 +1,7 @@
-//! The one dependency rule of the crate (DESIGN.md section 2): core modules never name an
-//! I/O crate. This test reads the sources of every core module and fails on a `use` or a
-//! path that names tokio, axum, iceoryx2, reqwest, prometheus, rusqlite or hyper.
+//! The one dependency rule of the crate (see the crate documentation): core modules never
+//! name an I/O crate. This test reads the sources of every core module and fails on a
+//! `use` or a path that names tokio, axum, iceoryx2, reqwest, prometheus, rusqlite or
+//! hyper.
 
 use std::path::{Path, PathBuf};
 

@@ -260,7 +260,7 @@ fn ims_of_is_one_generic_channel() {
     assert_close(x[0], -0.796, "data[0]");
     assert_close(x[1000], 0.151, "data[1000]");
     assert_close(x[122_879], -0.002, "data[-1]");
-    // The README's per-snapshot RMS: 0.387, 0.725, 0.462, 0.484, 0.002, 0.002.
+    // The data set's README, per-snapshot RMS: 0.387, 0.725, 0.462, 0.484, 0.002, 0.002.
     let want = [0.387, 0.725, 0.462, 0.484, 0.002, 0.002];
     for (block, w) in x.chunks(20_480).zip(want) {
         assert!((rms(block) - w).abs() < 0.001, "rms {} vs {w}", rms(block));
@@ -311,7 +311,7 @@ fn femto_first_record_values_and_rms() {
     // Second line: 9,39,39,65703,0.501,-0.48
     assert_eq!(rec.channels[0].samples[1], 0.501);
     assert_eq!(rec.channels[1].samples[1], -0.48);
-    // The README: RMS over the first 30 records of Bearing1_1 is 0.55 (horiz) and 0.47
+    // The data set's README: RMS over the first 30 records of Bearing1_1 is 0.55 (horiz) and 0.47
     // (vert).
     let (mut h, mut v) = (Vec::new(), Vec::new());
     for i in 1..=30 {

@@ -455,7 +455,7 @@ fn on_cwru_and_mfpt_the_match_stands_beside_the_verdict_and_agreement_is_confide
         t.verdict.right(),
         t.matched.right()
     );
-    // A floor under what the match achieves today (32 of 42), so that a regression shows.
+    // A floor under what the match achieves (32 of 42), so that a regression shows.
     assert!(
         t.matched.right() * 42 >= 30 * n,
         "the match is right on {}/{n}",
@@ -463,12 +463,12 @@ fn on_cwru_and_mfpt_the_match_stands_beside_the_verdict_and_agreement_is_confide
     );
 }
 
-/// Issue 4's acceptance: the match agrees with the truth at least as often as the
-/// verdict. Not met today (match 32/42, verdict 33/42: CWRU 224, a ball record whose
+/// The match's target: it agrees with the truth at least as often as the verdict. Not
+/// met (match 32/42, verdict 33/42: CWRU 224, a ball record whose
 /// envelope shows BPFI with ±1x and no 2xBSF, matches the inner-race signature), so it is
 /// run on request only: `cargo test --test signatures -- --ignored --nocapture`.
 #[test]
-#[ignore = "issue 4 acceptance not met yet: match 32/42 against the verdict's 33/42 (README, Fault signatures)"]
+#[ignore = "target not met: match 32/42 against the verdict's 33/42 (tests/benches/README.md)"]
 fn on_cwru_and_mfpt_the_match_agrees_with_the_truth_at_least_as_often_as_the_verdict() {
     let Some(t) = real_tally() else {
         return;

@@ -1,5 +1,5 @@
-//! The paper's findings (Lu Xin, Zhang Junhong et al., figs. 4–5 and section 2.4; DESIGN.md
-//! section 6) as tests of `rotorwatch::sim`, on the shipped parameters at 600 and
+//! The paper's findings (Lu Xin, Zhang Junhong et al., figs. 4–5 and section 2.4; the
+//! model and its resolutions in `rotorwatch::sim`) as tests of `rotorwatch::sim`, on the shipped parameters at 600 and
 //! 1000 r/min.
 //!
 //! Run time: the paper discards 500 shaft periods; these tests start from the static
@@ -587,8 +587,8 @@ fn on_two_threads<C: Sync, T: Send>(
 /// that under the 8 m/s² background a defect record may read "normal" (its lines stand
 /// 9–11 dB over the floor of an SES of two Welch segments, which is not significant
 /// evidence) but never another class. Measured: 47 of 48; the miss is the inner race at
-/// 1730 r/min under 8 m/s², read normal since the evidence is held against an estimated
-/// floor (its best line, 2xBPFI, at evidence 5.3 beside a BPFI at 2.8).
+/// 1730 r/min under 8 m/s², read normal against the estimated floor (its best line,
+/// 2xBPFI, at evidence 5.3 beside a BPFI at 2.8).
 #[test]
 fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_numbers() {
     use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
@@ -724,7 +724,7 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
 /// background, sampled at 12 kHz (162 records). Out of the load zone the rolling elements
 /// pass the defect unloaded and strike it weakly or not at all, so the record may read
 /// "normal" or "abnormal, no defect family"; it must never be named an inner-race or ball
-/// defect. Measured: see the printed tally (the closing note and README give it).
+/// defect. The test prints its tally (tests/benches/README.md gives the current one).
 #[test]
 fn outer_race_defects_out_of_the_load_zone_are_never_named_another_defect() {
     use rotorwatch::diagnosis::FaultClass;

@@ -366,7 +366,7 @@ mod tests {
     fn paper_bearing_table_of_design_section_6() {
         let b = Catalogue::builtin();
         let b = b.get("paper").unwrap();
-        // DESIGN.md section 6: r/min, f_r, FTF, BSF, 2xBSF, BPFO, BPFI.
+        // The paper's bearing (d 12 mm, D 78 mm, Z 17): r/min, f_r, FTF, BSF, 2xBSF, BPFO, BPFI.
         let table = [
             (600.0, 10.000, 4.231, 31.731, 63.462, 71.923, 98.077),
             (1000.0, 16.667, 7.051, 52.885, 105.769, 119.872, 163.462),

@@ -37,7 +37,7 @@ pub enum Pace {
     after_help = "Examples:\n  rotorwatch publish --stream fan1 --file ../shared/data/cwru/105.mat --fs 12000 --loop\n  rotorwatch publish --stream sim --simulate --rpm 600 --fault ball\n  rotorwatch publish --stream t --file rec.wav --rate max --wait-for-subscriber 10 --json\n\nThe frames go to the iceoryx2 service rotorwatch/<stream> (payload [f32], user header\nFrameHeader v1, planar channels) with the event service rotorwatch/<stream>/ready."
 )]
 pub struct PublishArgs {
-    /// Stream name: the service is rotorwatch/<stream>.
+    /// Stream name: the service is `rotorwatch/<stream>`.
     #[arg(long)]
     pub stream: String,
     /// Recording to replay (.mat, .wav, .csv).
@@ -435,7 +435,7 @@ seq_backwards), frames missed from the seq gaps, publisher restarts and stale pe
 it to check a DAQ publisher before pointing the daemon at it.\n\nExample:\n  rotorwatch ingest-check --stream fan1 --channels 2 --rate 25600 --seconds 10 --json"
 )]
 pub struct IngestCheckArgs {
-    /// Stream name: the service is rotorwatch/<stream>.
+    /// Stream name: the service is `rotorwatch/<stream>`.
     #[arg(long)]
     pub stream: String,
     /// Channels every frame must carry.

@@ -48,7 +48,7 @@ pub struct ServeArgs {
         requires = "demo"
     )]
     pub fault_after: f64,
-    /// Demo: the stream name (default demo-<pid>, so that two demos never meet).
+    /// Demo: the stream name (default `demo-<pid>`, so that two demos never meet).
     #[arg(long = "demo-stream", value_name = "NAME", requires = "demo")]
     pub demo_stream: Option<String>,
     /// Log format on stderr; RUST_LOG filters (default info).

@@ -48,7 +48,7 @@ pub enum SignaturesCommand {
 /// Arguments of `signatures build`.
 #[derive(Debug, clap::Args)]
 pub struct BuildArgs {
-    /// The daemon's configuration (TOML); its [signatures] table and channels[].bearing
+    /// The daemon's configuration (TOML); its `[signatures]` table and `channels[].bearing`
     /// are read, every other key ignored.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,

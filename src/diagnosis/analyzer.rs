@@ -173,7 +173,7 @@ impl Analyzer {
 
     /// As [`Analyzer::analyze`], but with the kurtogram of an earlier window of the same
     /// channel instead of a new one (when it is given): the demodulation band is refreshed
-    /// every few windows, not every window, as DESIGN.md section 4 step 3 allows. A
+    /// every few windows, not every window (the band moves slowly with the machine). A
     /// kurtogram computed for another sample rate is not reused.
     pub fn analyze_reusing(
         &mut self,

@@ -99,7 +99,7 @@ impl FftEngine {
     ///
     /// An even N is transformed as N/2 complex samples (the even samples as real parts,
     /// the odd ones as imaginary parts) by rustfft, and the two interleaved spectra are
-    /// separated in [`split_packed`]: what realfft does, with the separation written so
+    /// separated in `split_packed`: what realfft does, with the separation written so
     /// that it vectorises (realfft's took half as long as the complex FFT before it). An
     /// odd N goes to realfft.
     ///

@@ -85,7 +85,7 @@ pub fn levels(fs_hz: f64, min_width_hz: f64, max_level: u32) -> Vec<(f64, usize)
 /// Sub-blocks whose spectral kurtosis is medianed.
 const SK_CHUNKS: usize = 8;
 
-/// Spectral kurtosis of a band envelope, as the median over [`SK_CHUNKS`] consecutive
+/// Spectral kurtosis of a band envelope, as the median over `SK_CHUNKS` consecutive
 /// sub-blocks: a fault's impulses repeat through the block and raise SK in every
 /// sub-block, whereas one isolated spike (a knock, electrical noise) raises it in one
 /// only. Smith & Randall (MSSP 2015) found the plain SK drawn to such spikes on the CWRU

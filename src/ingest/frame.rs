@@ -1,7 +1,8 @@
-//! The frame ABI version 1 (DESIGN.md section 3): the `#[repr(C)]` header every frame
-//! carries as its iceoryx2 user header, the validation of a frame against the stream's
-//! configuration, the sequence tracker (gaps, restarts) and the per-channel ring buffers the
-//! planar payload is de-interleaved into.
+//! The frame ABI version 1: the `#[repr(C)]` header every frame carries as its iceoryx2
+//! user header, the validation of a frame against the stream's configuration, the sequence
+//! tracker (gaps, restarts) and the per-channel ring buffers the planar payload is
+//! de-interleaved into. `deploy/README.md` gives the layout byte by byte for publishers in
+//! other languages.
 //!
 //! Everything here is pure and allocation-free on the hot path: the checks return a small
 //! `Copy` [`Reject`] and the caller counts. The only foreign name is iceoryx2's

@@ -1,8 +1,8 @@
 //! Where samples come from: recordings on disk (MATLAB v5 `.mat`, WAV, CSV), and live
-//! streams over iceoryx2 shared memory (the frame ABI v1 of DESIGN.md section 3).
+//! streams over iceoryx2 shared memory (the frame ABI v1, [`frame`]).
 //!
 //! Edge module: may do I/O and name iceoryx2.
-//! - [`file`]: recording readers and writers.
+//! - [`file`](mod@file): recording readers and writers.
 //! - [`frame`]: the `#[repr(C)]` frame header, validation, sequence tracking, ring buffers
 //!   (pure).
 //! - [`shm`]: the iceoryx2 publisher and subscriber of a stream.

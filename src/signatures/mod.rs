@@ -1,5 +1,5 @@
 //! Fault signatures: what the physics of the machine says each fault looks like, and how
-//! well a live report fits it (DESIGN.md section 5).
+//! well a live report fits it.
 //!
 //! The library is built by running the rotor model of [`crate::sim`] with each bearing of
 //! the configuration, over a grid of shaft speeds, healthy and with outer-race,
@@ -19,7 +19,7 @@
 //! - [`spec`]: the `[signatures]` table ([`LibrarySpec`]) and its validation.
 //! - [`vector`]: the indicator vector of a report.
 //! - [`library`]: the file format, loading with its checks, the in-memory index.
-//! - [`build`]: the parallel build with reuse of unchanged entries.
+//! - [`build`](mod@build): the parallel build with reuse of unchanged entries.
 //! - [`matching`]: matching a report, with the lines that agree or disagree.
 
 pub mod build;

@@ -1,7 +1,50 @@
 //! The rotor simulator: the two-rotor / ball-bearing / gear-coupling model of Lu Xin,
-//! Zhang Junhong et al. (the paper's eq. 9, with the resolutions of DESIGN.md section 6),
-//! fault injection (ball, inner race, outer race), a static solve, fixed-step RK4 and the
-//! sensor output.
+//! Zhang Junhong, Dai Huwei, Ma Liang and Wang Jun, "Simulation and Experiment study of
+//! ball defects of a two rotors-ball bearing-gear coupling system" (the paper's eq. 9,
+//! with the resolutions below), fault injection (ball, inner race, outer race), a static
+//! solve, fixed-step RK4 and the sensor output.
+//!
+//! # The model
+//!
+//! An 18-DOF lumped model: nodes in a chain d1–r1–r2–r3–r4–r5–r6–d2–r7 (y vertical with
+//! gravity, z horizontal), every span of stiffness K_r, disks with unbalance, ball
+//! bearings at r1 (bearing 1, the faulty one), r2 and r7, and a gear coupling between r2
+//! and r3. Fixed-step RK4 (dt = 1e-5 s by default) from the static equilibrium; the
+//! transient (the paper: 500 shaft periods) is discarded. The paper gives no number but
+//! its Table 1 (the bearing geometry); `config/paper_rig.toml` holds every other
+//! parameter with its justification.
+//!
+//! # Resolutions of the paper's equations
+//!
+//! The equations as printed leave these choices open; each is settled so:
+//!
+//! 1. Eq. 1: D_w there is the *ball* diameter d and b_r the defect width b, so the depth
+//!    is μ_b = (d − √(d² − b²))/2 and the half-angle β = asin(b/d). Taken with the pitch
+//!    diameter, the depth would be 0.46 mm.
+//! 2. Eq. 2: θ_b is the spin angle of the defective ball, at the rate
+//!    ω_bs = ω·D/(2d)·(1 − (d/D·cos α)²). It meets the inner race when
+//!    wrap(θ_b) ∈ [−β, β] and the outer race when wrap(θ_b − π) ∈ [−β, β], with wrap to
+//!    (−π, π]. One ball is defective.
+//! 3. Eq. 3: ball j sits at the cage angle θ_j = θ_0 + 2π(j−1)/Z + ω_c·t with
+//!    ω_c = ω(1 − d/D·cos α)/2 (outer race fixed), and
+//!    δ_j = y·cos θ_j + z·sin θ_j − μ − μ_b·[defect in contact]. Without the cage motion
+//!    there is no varying-compliance (VC) line, which the paper shows.
+//! 4. Eq. 4: F = −Σ_j k·max(δ_j, 0)^{3/2}·(cos θ_j, sin θ_j): only compressed balls push.
+//! 5. Eqs. 5–8: the misalignment seen by tooth i follows the shafts,
+//!    e = (e_g0 + y_r3 − y_r2, z_r3 − z_r2); the tooth angle is φ_i = ωt + 2π(i−1)/n, the
+//!    tooth force k_g·max(φ_g·l_g + e·(sin φ_i, cos φ_i), 0); +F_g acts on r2 and −F_g on
+//!    r3; θ in eq. 8 is φ_i.
+//! 6. Eq. 9: bearing 3 (r7) gets the damping C_b too (a flag), M_r7 is a rotor point mass
+//!    like the others, ω in r/min is converted to rad/s, and "500 periods" are shaft
+//!    periods.
+//! 7. The paper's model is a ball defect. Outer- and inner-race defects are added in the
+//!    same way, as an angular window fixed in space or turning with the shaft that
+//!    deepens δ_j, so that the signature library has every class.
+//!
+//! For the paper's bearing (d = 12 mm, D = 78 mm, Z = 17, α = 0), VC − 2xBSF = 2·FTF
+//! exactly (Z = 2D/d + 4), so the ball-defect family 2xBSF ± k·FTF lands on FTF-spaced
+//! sidebands around VC and its multiples: the paper's observation, which
+//! `tests/sim_paper.rs` reproduces with the paper's other findings.
 //!
 //! Core module: pure and synchronous. It depends on serde, toml (it parses the text it is
 //! given; the caller reads files), thiserror and realfft/rustfft, and does no I/O.

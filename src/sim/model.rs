@@ -1,6 +1,6 @@
-//! The equations of motion of the paper's eq. 9 with the resolutions of DESIGN.md
-//! section 6: forces on the 18 degrees of freedom, the accelerations that RK4 integrates,
-//! and the tangent stiffness that the static solve and the linearisation use.
+//! The equations of motion of the paper's eq. 9 with the resolutions listed in
+//! [`crate::sim`]: forces on the 18 degrees of freedom, the accelerations that RK4
+//! integrates, and the tangent stiffness that the static solve and the linearisation use.
 //!
 //! Degrees of freedom: node i of the chain d1, r1 … r6, d2, r7 has y at `2i` and z at
 //! `2i + 1`. Every constant is computed once in [`Model::new`]; [`Model::accel`] allocates

@@ -158,7 +158,7 @@ pub struct RawDefect {
     /// `none`, `ball`, `inner` or `outer`.
     #[serde(default = "none_kind")]
     pub kind: String,
-    /// The schema of `../shared/model/paper_rig.toml`: `enabled = true` with no `kind`
+    /// The original parameter set's schema: `enabled = true` with no `kind`
     /// means the paper's ball defect.
     #[serde(default)]
     pub enabled: Option<bool>,
@@ -1186,7 +1186,7 @@ mod tests {
     #[test]
     fn shipped_parameters_are_valid_and_match_the_shared_set() {
         let p = Params::paper_rig();
-        // ../shared/model/paper_rig.toml: total mass 2*12 + 4+4+3+3.5*3+3 = 48.5 kg.
+        // The original parameter set: total mass 2*12 + 4+4+3+3.5*3+3 = 48.5 kg.
         assert!((p.mass_kg.iter().sum::<f64>() - 48.5).abs() < 1e-12);
         assert_eq!(p.geometry.n_elements, 17);
         assert_eq!(p.n_teeth, 30);
@@ -1199,7 +1199,7 @@ mod tests {
         let mut raw = Params::paper_rig_raw();
         raw.defect.kind = "ball".into();
         let p = Params::from_raw(&raw, &Catalogue::builtin()).unwrap();
-        // ../shared/model/paper_rig.toml: 5.21 um for b = 0.5 mm, d = 12 mm; beta = 2.39 deg.
+        // The original parameter set: 5.21 um for b = 0.5 mm, d = 12 mm; beta = 2.39 deg.
         assert!((p.defect_depth_m() - 5.21e-6).abs() < 0.01e-6);
         assert!((p.defect_half_angle_rad().to_degrees() - 2.39).abs() < 0.01);
     }
@@ -1259,7 +1259,7 @@ mod tests {
 
     #[test]
     fn the_shared_parameter_file_is_read_too() {
-        // ../shared/model/paper_rig.toml: `[defect] enabled = false`, no `kind`.
+        // The original parameter set: `[defect] enabled = false`, no `kind`.
         let shared = PAPER_RIG.replace("kind = \"none\"", "enabled = true");
         let p = Params::from_toml(&shared, &Catalogue::builtin()).unwrap();
         assert_eq!(p.defect.kind.name(), "ball");

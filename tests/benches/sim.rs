@@ -3,7 +3,7 @@
 //! and the wall time of the paper's full protocol at 600 r/min (500 shaft periods of
 //! transient, then 4 s recorded and resampled to 25.6 kHz), timed once after criterion.
 //!
-//! Target (issue 3): at most 1 µs per step, single thread.
+//! Target: at most 1 µs per step, single thread.
 
 use criterion::{Criterion, Throughput, criterion_group};
 use rotorwatch::bearing::Catalogue;

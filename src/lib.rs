@@ -117,6 +117,8 @@
 //! ([`alarms::notify`]) delivers the outbox to signed webhooks and Alertmanager with
 //! retries, so a restart loses and duplicates nothing.
 
+#![warn(missing_docs)]
+
 pub mod alarms;
 pub mod bearing;
 pub mod cli;

@@ -107,23 +107,40 @@ impl IntoResponse for ApiError {
 
 type Shared = Arc<AppState>;
 
-/// The router with every route.
+/// Declares the served routes once: [`ROUTES`] lists them and [`router`] is built from
+/// the same list, so that the OpenAPI document can be checked against what is served.
+macro_rules! served {
+    ($($method:ident $path:literal => $handler:ident),* $(,)?) => {
+        /// Every route the router serves, as (method, path), the method in lower case as
+        /// the OpenAPI document keys it. `src/http/openapi.json` describes each.
+        pub const ROUTES: &[(&str, &str)] = &[$((stringify!($method), $path)),*];
+
+        fn with_routes(r: Router<Shared>) -> Router<Shared> {
+            r$(.route($path, $method($handler)))*
+        }
+    };
+}
+
+served! {
+    get "/" => index,
+    get "/healthz" => healthz,
+    get "/readyz" => readyz,
+    get "/metrics" => metrics,
+    get "/api/v1/channels" => channels,
+    get "/api/v1/channels/{id}" => channel,
+    get "/api/v1/channels/{id}/spectrum" => spectrum,
+    get "/api/v1/streams" => streams,
+    get "/api/v1/openapi.json" => openapi,
+    get "/api/v1/alarms" => alarms,
+    get "/api/v1/alarms/history" => history,
+    post "/api/v1/alarms/{id}/ack" => ack,
+    post "/api/v1/channels/{id}/baseline/reset" => baseline_reset,
+    get "/api/v1/notifications" => notifications,
+}
+
+/// The router with every route of [`ROUTES`].
 pub fn router(state: Shared) -> Router {
-    Router::new()
-        .route("/", get(index))
-        .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
-        .route("/metrics", get(metrics))
-        .route("/api/v1/channels", get(channels))
-        .route("/api/v1/channels/{id}", get(channel))
-        .route("/api/v1/channels/{id}/spectrum", get(spectrum))
-        .route("/api/v1/streams", get(streams))
-        .route("/api/v1/openapi.json", get(openapi))
-        .route("/api/v1/alarms", get(alarms))
-        .route("/api/v1/alarms/history", get(history))
-        .route("/api/v1/alarms/{id}/ack", post(ack))
-        .route("/api/v1/channels/{id}/baseline/reset", post(baseline_reset))
-        .route("/api/v1/notifications", get(notifications))
+    with_routes(Router::new())
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .fallback(not_found)
         .with_state(state)

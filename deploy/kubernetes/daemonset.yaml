@@ -34,9 +34,37 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
-        fsGroup: 10001
         seccompProfile:
           type: RuntimeDefault
+      # kubelet creates a DirectoryOrCreate hostPath as root, mode 0755, and fsGroup does
+      # not apply to hostPath volumes (kubelet changes ownership only of volumes it
+      # manages: emptyDir, configMap, secret, most persistent volumes), so UID 10001
+      # could not create the alarm database or iceoryx2's files ("unable to open database
+      # file"). This step hands both directories to 10001 before the daemon starts; it
+      # runs as root with only the capabilities chown and chmod need. The daemon's image
+      # has the shell and coreutils, so no second image is pulled.
+      initContainers:
+        - name: prepare-host-dirs
+          image: registry.example.internal/rotorwatch:0.1.0
+          imagePullPolicy: IfNotPresent
+          command:
+            - sh
+            - -c
+            - chown 10001:10001 /var/lib/rotorwatch /tmp/iceoryx2 && chmod 0750 /var/lib/rotorwatch && chmod 0755 /tmp/iceoryx2
+          securityContext:
+            runAsNonRoot: false
+            runAsUser: 0
+            runAsGroup: 0
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
+              add: ["CHOWN", "FOWNER"]
+          volumeMounts:
+            - name: iceoryx2
+              mountPath: /tmp/iceoryx2
+            - name: state
+              mountPath: /var/lib/rotorwatch
       containers:
         - name: rotorwatch
           image: registry.example.internal/rotorwatch:0.1.0

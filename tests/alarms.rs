@@ -40,7 +40,7 @@ struct Daemon {
 impl Daemon {
     fn start(config: &Path, port: u16) -> Daemon {
         let child = Command::new(BIN)
-            .args(["serve", "--config"])
+            .args(["serve", "--no-build-signatures", "--config"])
             .arg(config)
             .args(["--bind", &format!("127.0.0.1:{port}")])
             .stdout(Stdio::null())
@@ -702,7 +702,8 @@ fn a_real_alertmanager_lists_the_alarm_and_sees_it_resolve() {
     wait_until("the alarm in Alertmanager", Duration::from_secs(20), || {
         firing().iter().any(|a| {
             a["labels"]["channel"] == "a"
-                && a["labels"]["severity"] == "alert"
+                && a["labels"]["level"] == "alert"
+                && a["labels"]["severity"] == "warning"
                 && a["status"]["state"] == "active"
         })
     });

@@ -7,7 +7,7 @@
 //!
 //! At start it restores every alarm's level and acknowledgement from the database.
 
-use super::notify::{ALERTMANAGER, ChannelLabels, am_alert, now_ms};
+use super::notify::{ALERTMANAGER, AlertRule, ChannelLabels, am_alert, now_ms};
 use super::rules::{AlarmState, FAMILIES, Level, Observation, Rule, RuleKind, RuleSpec};
 use super::store::{NewTransition, Store, StoreError};
 use crate::ingest::stream::IngestStats;
@@ -531,7 +531,10 @@ impl Engine {
             if tr.from != Level::Ok {
                 alerts.push(am_alert(
                     &slot.view.channel,
-                    &slot.view.rule,
+                    AlertRule {
+                        name: &slot.view.rule,
+                        kind: slot.rule.spec.kind.name(),
+                    },
                     tr.from.name(),
                     &labels,
                     &message,
@@ -542,7 +545,10 @@ impl Engine {
             if tr.to != Level::Ok {
                 alerts.push(am_alert(
                     &slot.view.channel,
-                    &slot.view.rule,
+                    AlertRule {
+                        name: &slot.view.rule,
+                        kind: slot.rule.spec.kind.name(),
+                    },
                     tr.to.name(),
                     &labels,
                     &message,

@@ -13,6 +13,7 @@
 //! in `endsAt`, or resolved), and every active alarm again each `resend` interval, as
 //! Alertmanager expects of a client.
 
+use super::rules::Level;
 use super::store::{OutboxRow, Store};
 use base64::Engine as _;
 use hmac::{Hmac, Mac};
@@ -161,6 +162,7 @@ pub struct Notifier {
     labels: HashMap<String, ChannelLabels>,
     count: DeliveryCounter,
     last_resend_ms: i64,
+    rule_kinds: HashMap<String, &'static str>,
 }
 
 impl std::fmt::Debug for Notifier {
@@ -172,24 +174,39 @@ impl std::fmt::Debug for Notifier {
     }
 }
 
-/// An Alertmanager alert of one alarm.
+/// The rule of an alarm, as its alert names it: the configured name and its kind
+/// ([`crate::alarms::rules::RuleKind::name`]).
+#[derive(Debug, Clone, Copy)]
+pub struct AlertRule<'a> {
+    /// The rule's name.
+    pub name: &'a str,
+    /// Its kind: `verdict`, `iso20816`, `limit`, `baseline` or `sensor`.
+    pub kind: &'a str,
+}
+
+/// An Alertmanager alert of one alarm. `severity` is the level in the vocabulary of the
+/// Prometheus rules ([`Level::severity`]), `level` the daemon's own level, `kind` the
+/// rule's kind (Alertmanager's inhibit rule keys the defect alert of Prometheus on it).
 pub fn am_alert(
     channel: &str,
-    rule: &str,
+    rule: AlertRule<'_>,
     level: &str,
     labels: &ChannelLabels,
     message: &str,
     starts_ms: i64,
     ends_ms: i64,
 ) -> Value {
+    let severity = Level::parse(level).map_or("warning", Level::severity);
     json!({
         "labels": {
             "alertname": "RotorwatchAlarm",
             "channel": channel,
             "machine": labels.machine,
             "bearing": labels.bearing,
-            "rule": rule,
-            "severity": level,
+            "rule": rule.name,
+            "kind": rule.kind,
+            "level": level,
+            "severity": severity,
         },
         "annotations": {
             "summary": message,
@@ -216,7 +233,14 @@ impl Notifier {
             labels,
             count,
             last_resend_ms: 0,
+            rule_kinds: HashMap::new(),
         }
+    }
+
+    /// The kind of each rule by name, for the `kind` label of re-sent alerts.
+    pub fn with_rule_kinds(mut self, kinds: HashMap<String, &'static str>) -> Notifier {
+        self.rule_kinds = kinds;
+        self
     }
 
     /// Runs until `stop` resolves: delivers what is due whenever `wake` is notified and
@@ -396,9 +420,13 @@ impl Notifier {
             .filter(|a| a.level != "ok")
             .map(|a| {
                 let l = self.labels.get(&a.channel).cloned().unwrap_or_default();
+                let kind = self.rule_kinds.get(&a.rule).copied().unwrap_or("unknown");
                 am_alert(
                     &a.channel,
-                    &a.rule,
+                    AlertRule {
+                        name: &a.rule,
+                        kind,
+                    },
                     &a.level,
                     &l,
                     &format!("{} is {} on {}", a.rule, a.level, a.channel),

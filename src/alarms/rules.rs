@@ -47,6 +47,19 @@ impl Level {
         }
     }
 
+    /// The `severity` label of an alert at this level, in the vocabulary of the
+    /// Prometheus rules (`deploy/prometheus/rules`): alert is `warning` (plan an
+    /// inspection), danger is `critical` (act now), and a sensor fault is `warning` (the
+    /// machine is not watched, as with a stale stream, but nothing is known to be wrong
+    /// with it). The daemon's own level travels beside it as the label `level`.
+    pub fn severity(self) -> &'static str {
+        match self {
+            Level::Ok => "none",
+            Level::Alert | Level::SensorFault => "warning",
+            Level::Danger => "critical",
+        }
+    }
+
     /// Parses a name.
     pub fn parse(s: &str) -> Option<Level> {
         [Level::Ok, Level::Alert, Level::Danger, Level::SensorFault]
@@ -396,6 +409,20 @@ pub enum RuleKind {
     },
     /// Sensor faults: stale stream, flat line, clipping, malformed frames.
     Sensor,
+}
+
+impl RuleKind {
+    /// The `kind` name of the configuration (`limit`, `iso20816`, `baseline`, `verdict`,
+    /// `sensor`); an alert's label, so that Alertmanager can tell a defect from a limit.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RuleKind::Limit { .. } => "limit",
+            RuleKind::Iso20816 { .. } => "iso20816",
+            RuleKind::Baseline { .. } => "baseline",
+            RuleKind::Verdict { .. } => "verdict",
+            RuleKind::Sensor => "sensor",
+        }
+    }
 }
 
 fn default_baseline_windows() -> u32 {
@@ -919,6 +946,31 @@ mod tests {
                 .iter()
                 .any(|(k, _)| k.ends_with("min_similarity"))
         );
+    }
+
+    #[test]
+    fn a_kind_name_is_its_configuration_tag_and_severities_are_warning_or_critical() {
+        let mut kinds = vec![
+            RuleKind::Limit {
+                indicator: "kurtosis".into(),
+                alert: 4.0,
+                danger: 6.0,
+            },
+            RuleKind::Baseline {
+                indicator: "kurtosis".into(),
+                windows: 20,
+                k_alert: 3.0,
+                k_danger: 6.0,
+            },
+        ];
+        kinds.extend(RuleSpec::defaults().into_iter().map(|r| r.kind));
+        for k in &kinds {
+            let v = serde_json::to_value(k).unwrap();
+            assert_eq!(v["kind"], k.name(), "{v}");
+        }
+        assert_eq!(Level::Alert.severity(), "warning");
+        assert_eq!(Level::SensorFault.severity(), "warning");
+        assert_eq!(Level::Danger.severity(), "critical");
     }
 
     #[test]

@@ -241,6 +241,13 @@ impl FramePublisher {
         self.ep.frames.dynamic_config().number_of_subscribers()
     }
 
+    /// Publishers of live processes registered on the service, this one included (the
+    /// nodes of processes that died are removed first).
+    pub fn live_publishers(&self) -> usize {
+        self.ep.node.try_cleanup_dead_nodes();
+        self.ep.frames.dynamic_config().number_of_publishers()
+    }
+
     /// Waits until at least `n` subscribers are registered and connected, at most
     /// `timeout`; returns whether they are.
     ///

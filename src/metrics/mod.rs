@@ -1,6 +1,19 @@
 //! The daemon's Prometheus metrics: one registry, names `rotorwatch_<name>_<base unit>`
 //! (`_total` for counters), SI base units, and bounded labels only — channel, machine,
-//! bearing, stream, defect, class, reason. Spectra are never labels; the API serves them.
+//! bearing, stream, defect, class, reason, rule. Spectra are never labels; the API serves
+//! them.
+//!
+//! Dimensionless quantities carry no unit suffix (`rotorwatch_kurtosis`,
+//! `rotorwatch_crest_factor`): `_ratio` is Prometheus' suffix for a fraction in [0, 1],
+//! which neither is. One exception to the base units is kept on purpose:
+//! `rotorwatch_defect_line_snr_decibels`. A line's SNR is a logarithmic quantity in every
+//! text on envelope analysis and in the analysis itself (its significance thresholds,
+//! the alarm rules' `line_snr_db` limits); as a linear power ratio it would span five
+//! decades, and every panel and rule would have to take its logarithm back.
+//!
+//! Every series a channel, stream, rule or sink has from its start is created at zero
+//! when the daemon starts ([`Metrics::register_monitor`], [`Metrics::register_alarms`],
+//! [`Metrics::register_sinks`]), so that `increase()` sees the first event.
 //!
 //! Window indicators are set by the analysis threads through [`Metrics`] as a
 //! [`ReportSink`]; transport counters live in the ingest threads' atomics and are copied
@@ -80,6 +93,9 @@ pub struct Metrics {
     outbox_dead: prometheus::IntGauge,
     outbox_oldest: prometheus::Gauge,
     alarm_dropped: IntCounter,
+    alarm_limit: GaugeVec,
+    signature_built: IntCounter,
+    signature_pending: prometheus::IntGauge,
     /// Each channel's series of the per-report metrics, looked up once: a report then
     /// sets them without hashing its labels two dozen times.
     per_channel: Arc<std::sync::Mutex<HashMap<String, Arc<ChannelSeries>>>>,
@@ -149,7 +165,7 @@ impl Metrics {
             line_snr: gauge(
                 &r,
                 "rotorwatch_defect_line_snr_decibels",
-                "SNR of the defect family's fundamental in the squared envelope spectrum over its local floor, dB.",
+                "SNR of the defect family's fundamental in the squared envelope spectrum over its local floor, dB (kept in decibels, not a base unit: the analysis and the alarm limits work in dB).",
                 &defect,
             ),
             line_evidence: gauge(
@@ -172,13 +188,13 @@ impl Metrics {
             ),
             crest: gauge(
                 &r,
-                "rotorwatch_crest_factor_ratio",
+                "rotorwatch_crest_factor",
                 "Crest factor (peak / RMS) of the latest window.",
                 &CH,
             ),
             kurtosis: gauge(
                 &r,
-                "rotorwatch_kurtosis_ratio",
+                "rotorwatch_kurtosis",
                 "Kurtosis of the latest window (3 for Gaussian noise).",
                 &CH,
             ),
@@ -382,6 +398,34 @@ impl Metrics {
                     .expect("a unique metric name");
                 c
             },
+            alarm_limit: gauge(
+                &r,
+                "rotorwatch_alarm_limit",
+                "A configured alarm limit of a channel's rule, in the unit of the metric it applies to (label metric; defect for a line SNR): level alert and danger, and for ISO 20816 rules zone_b, the A/B zone boundary. Learned baselines are not exported.",
+                &[
+                    "channel", "machine", "bearing", "rule", "kind", "metric", "defect", "level",
+                ],
+            ),
+            signature_built: {
+                let c = IntCounter::new(
+                    "rotorwatch_signature_build_entries_total",
+                    "Signature library entries the daemon simulated in the background since it started (the entries its library lacked).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(c.clone()))
+                    .expect("a unique metric name");
+                c
+            },
+            signature_pending: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_signature_build_pending_entries",
+                    "Signature library entries still to simulate before the match is available (0 once the library serves every channel).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
             registry: r,
             per_channel: Default::default(),
         };
@@ -490,6 +534,62 @@ impl Metrics {
                 .with_label_values(&[l[0], l[1], l[2], l[3], v.level.name()])
                 .inc();
         }
+    }
+
+    /// Creates each channel's alarm series at zero — the level of every rule that
+    /// applies to it and its transitions to every level — and sets the configured limits
+    /// (`rotorwatch_alarm_limit`).
+    pub fn register_alarms(
+        &self,
+        channels: &[Arc<Channel>],
+        rules: &[crate::alarms::rules::RuleSpec],
+    ) {
+        use crate::alarms::rules::Level;
+        for c in channels {
+            for r in rules.iter().filter(|r| r.applies_to(&c.id)) {
+                let l = [
+                    c.id.as_str(),
+                    c.machine.as_str(),
+                    c.bearing_name.as_str(),
+                    r.name.as_str(),
+                ];
+                self.alarm_level.with_label_values(&l);
+                for to in [Level::Ok, Level::Alert, Level::Danger, Level::SensorFault] {
+                    self.alarm_transitions
+                        .with_label_values(&[l[0], l[1], l[2], l[3], to.name()]);
+                }
+                for limit in alarm_limits(&r.kind) {
+                    self.alarm_limit
+                        .with_label_values(&[
+                            l[0],
+                            l[1],
+                            l[2],
+                            l[3],
+                            r.kind.name(),
+                            limit.metric,
+                            limit.defect,
+                            limit.level,
+                        ])
+                        .set(limit.value);
+                }
+            }
+        }
+    }
+
+    /// Creates the delivery counters of every sink and outcome at zero.
+    pub fn register_sinks(&self, sinks: &[String]) {
+        for sink in sinks {
+            for outcome in DELIVERY_OUTCOMES {
+                self.deliveries.with_label_values(&[sink, outcome]);
+            }
+        }
+    }
+
+    /// Progress of the background signature build: entries still to simulate, and
+    /// entries simulated since the last call.
+    pub fn on_signature_build(&self, pending: usize, simulated: usize) {
+        self.signature_pending.set(pending as i64);
+        self.signature_built.inc_by(simulated as u64);
     }
 
     /// One notification outcome.
@@ -606,6 +706,85 @@ impl ReportSink for Metrics {
         s.windows.inc();
         self.processing.observe(r.processing_ms / 1e3);
         self.latency.observe(r.latency_ms / 1e3);
+    }
+}
+
+/// The outcomes of `rotorwatch_notification_deliveries_total`.
+pub const DELIVERY_OUTCOMES: [&str; 6] = [
+    "delivered",
+    "retry",
+    "dead_letter",
+    "gone",
+    "resent",
+    "resend_failed",
+];
+
+/// One configured limit of a rule, as `rotorwatch_alarm_limit` exports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlarmLimit {
+    /// The metric the limit applies to.
+    pub metric: &'static str,
+    /// The defect family of a line-SNR limit, else empty.
+    pub defect: &'static str,
+    /// `alert`, `danger`, or `zone_b` (the ISO 20816 A/B boundary).
+    pub level: &'static str,
+    /// The limit in the metric's unit.
+    pub value: f64,
+}
+
+/// The static limits of a rule in the units of the metrics they apply to (velocity in
+/// m/s, where the configuration says mm/s). Baseline, verdict and sensor rules have none.
+pub fn alarm_limits(kind: &crate::alarms::rules::RuleKind) -> Vec<AlarmLimit> {
+    use crate::alarms::rules::{FAMILIES, Indicator, RuleKind, iso20816_zones};
+    const VELOCITY: &str = "rotorwatch_velocity_rms_meters_per_second";
+    let limit = |metric, defect, level, value| AlarmLimit {
+        metric,
+        defect,
+        level,
+        value,
+    };
+    match kind {
+        RuleKind::Iso20816 { group, support } => iso20816_zones(*group, support == "flexible")
+            .map(|[ab, bc, cd]| {
+                vec![
+                    limit(VELOCITY, "", "zone_b", ab * 1e-3),
+                    limit(VELOCITY, "", "alert", bc * 1e-3),
+                    limit(VELOCITY, "", "danger", cd * 1e-3),
+                ]
+            })
+            .unwrap_or_default(),
+        RuleKind::Limit {
+            indicator,
+            alert,
+            danger,
+        } => {
+            let (metric, defect, scale) = match Indicator::parse(indicator) {
+                Some(Indicator::VelocityRms) => (VELOCITY, "", 1e-3),
+                Some(Indicator::Rms) => (
+                    "rotorwatch_acceleration_rms_meters_per_second_squared",
+                    "",
+                    1.0,
+                ),
+                Some(Indicator::Peak) => (
+                    "rotorwatch_acceleration_peak_meters_per_second_squared",
+                    "",
+                    1.0,
+                ),
+                Some(Indicator::Crest) => ("rotorwatch_crest_factor", "", 1.0),
+                Some(Indicator::Kurtosis) => ("rotorwatch_kurtosis", "", 1.0),
+                Some(Indicator::LineSnr(i)) => (
+                    "rotorwatch_defect_line_snr_decibels",
+                    FAMILIES.get(i).copied().unwrap_or(""),
+                    1.0,
+                ),
+                None => return Vec::new(),
+            };
+            vec![
+                limit(metric, defect, "alert", alert * scale),
+                limit(metric, defect, "danger", danger * scale),
+            ]
+        }
+        _ => Vec::new(),
     }
 }
 

@@ -112,12 +112,19 @@ pub fn start(opts: DemoOptions) -> Result<Demo> {
                         own_signals: false,
                     },
                 ) {
+                    // Two demos on one stream would interleave their frames.
+                    Ok(p) if p.live_publishers() > 1 => {
+                        let _ = ready_tx.send(Err(format!(
+                            "another publisher already sends on the stream {name:?} (another demo?); give this one --demo-stream NAME"
+                        )));
+                        return;
+                    }
                     Ok(p) => {
                         let _ = ready_tx.send(Ok(()));
                         p
                     }
                     Err(e) => {
-                        let _ = ready_tx.send(Err(e));
+                        let _ = ready_tx.send(Err(e.to_string()));
                         return;
                     }
                 };
@@ -134,7 +141,7 @@ pub fn start(opts: DemoOptions) -> Result<Demo> {
     };
     match ready_rx.recv() {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => return Err(anyhow::Error::new(e).context("opening the demo stream")),
+        Ok(Err(e)) => return Err(anyhow::anyhow!(e).context("opening the demo stream")),
         Err(_) => anyhow::bail!("the demo publisher thread ended before it was ready"),
     }
     info!(

@@ -268,3 +268,129 @@ fn help_explains_the_subcommands() {
         assert!(out.contains(flag), "{flag} missing from --help");
     }
 }
+
+/// The command between the backticks that follow `lead` in `text`.
+fn hinted_command<'a>(text: &'a str, lead: &str) -> &'a str {
+    let at = text
+        .find(lead)
+        .unwrap_or_else(|| panic!("no {lead:?} in:\n{text}"));
+    let rest = &text[at + lead.len()..];
+    let start = rest.find('`').expect("a command in backticks") + 1;
+    let len = rest[start..].find('`').expect("the closing backtick");
+    &rest[start..start + len]
+}
+
+/// Runs a hint as a user would type it, in `dir`.
+fn run_hint(command: &str, dir: &Path) -> Output {
+    let words: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(words[0], "rotorwatch", "{command}");
+    Command::new(env!("CARGO_BIN_EXE_rotorwatch"))
+        .args(&words[1..])
+        .current_dir(dir)
+        .output()
+        .expect("run the hinted command")
+}
+
+#[test]
+fn the_hint_of_a_missing_library_builds_one_that_analyze_then_matches_against() {
+    let Some(f) = data("cwru/130.mat") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let lib = dir.path().join("lib.json");
+    let analyze = || {
+        rotorwatch(&[
+            "analyze",
+            f.to_str().unwrap(),
+            "--library",
+            lib.to_str().unwrap(),
+        ])
+    };
+    let o = analyze();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let hint = hinted_command(&out, "build one with ");
+    assert_eq!(
+        hint,
+        format!(
+            "rotorwatch signatures build --bearing cwru-6205 --library {}",
+            lib.display()
+        )
+    );
+    let built = run_hint(hint, dir.path());
+    let (bout, berr) = text(&built);
+    assert!(built.status.success(), "{hint}: {berr}");
+    assert!(bout.contains("wrote"), "{bout}");
+    let o = analyze();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        out.contains("match     fits the"),
+        "no match after running the hint:\n{out}"
+    );
+    // A library without the file's bearing names the command that adds it and keeps
+    // the bearings it has.
+    let Some(m) = data("mfpt/InnerRaceFault_vload_1.mat") else {
+        return;
+    };
+    let o = rotorwatch(&[
+        "analyze",
+        m.to_str().unwrap(),
+        "--library",
+        lib.to_str().unwrap(),
+    ]);
+    let (out, _) = text(&o);
+    assert_eq!(
+        hinted_command(&out, "add them with "),
+        format!(
+            "rotorwatch signatures build --bearing cwru-6205 --bearing mfpt --library {}",
+            lib.display()
+        )
+    );
+}
+
+#[test]
+fn signatures_build_without_bearings_builds_the_catalogue() {
+    let dir = tempfile::tempdir().unwrap();
+    // One grid speed, one size: the catalogue's bearings in seconds.
+    let cfg = dir.path().join("grid.toml");
+    std::fs::write(
+        &cfg,
+        "data_dir = \"state\"\n[signatures]\nrpm_from = 1750.0\nrpm_to = 1750.0\nrpm_step = 50.0\nsizes_m = [0.0003, 0.0006]\n",
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_rotorwatch"))
+        .args(["signatures", "build", "--config"])
+        .arg(&cfg)
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("building every bearing of the catalogue"),
+        "{err}"
+    );
+    let list = Command::new(env!("CARGO_BIN_EXE_rotorwatch"))
+        .args([
+            "signatures",
+            "list",
+            "--json",
+            "--library",
+            "state/signatures.json",
+        ])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let (lout, lerr) = text(&list);
+    assert!(list.status.success(), "{lerr}\n{out}");
+    let v: serde_json::Value = serde_json::from_str(&lout).unwrap();
+    let names: Vec<&str> = v["bearings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["name"].as_str().unwrap())
+        .collect();
+    let catalogue = rotorwatch::bearing::Catalogue::builtin();
+    assert_eq!(names, catalogue.names(), "{out}");
+}

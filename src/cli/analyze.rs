@@ -8,7 +8,7 @@ use crate::diagnosis::{Analyzer, FaultClass, Report, Settings, Speed};
 use crate::dsp::resample::decimate;
 use crate::ingest::file::{Recording, Sourced, read_recording};
 use crate::monitor::report::MatchView;
-use crate::signatures::{DEFAULT_LIBRARY_PATH, Library, LibraryError};
+use crate::signatures::{DEFAULT_LIBRARY_PATH, Library, LibraryError, build_command};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -108,7 +108,20 @@ impl MatchOutcome {
         report: &Report,
     ) -> MatchOutcome {
         let view = match library {
-            Err(e) => MatchView::unavailable(e.to_string()),
+            Err(e @ LibraryError::Io { .. }) => MatchView::unavailable(e.to_string()),
+            Err(e) => MatchView::unavailable(format!(
+                "{e} (build one with `{}`)",
+                build_command(path, &[bearing])
+            )),
+            Ok(lib) if lib.bearing(bearing).is_none() => {
+                let mut names = lib.bearing_names();
+                names.push(bearing);
+                MatchView::unavailable(format!(
+                    "{} has no signatures of the bearing {bearing} (add them with `{}`)",
+                    path.display(),
+                    build_command(path, &names)
+                ))
+            }
             Ok(lib) => MatchView::matched(lib, bearing, report),
         };
         MatchOutcome {
@@ -226,7 +239,13 @@ pub fn run(args: &AnalyzeArgs) -> Result<ExitCode> {
     if let Err(e) = &library
         && (args.json || args.quiet || args.files.len() > 1)
     {
-        eprintln!("rotorwatch: signature match unavailable: {e}");
+        match e {
+            LibraryError::Io { .. } => eprintln!("rotorwatch: signature match unavailable: {e}"),
+            _ => eprintln!(
+                "rotorwatch: signature match unavailable: {e} (build one with `{}`)",
+                build_command(&args.library, &[])
+            ),
+        }
     }
     let many = args.files.len() > 1;
     let mut totals: BTreeMap<&'static str, usize> = BTreeMap::new();

@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// The demo's stream name unless `--demo-stream` gives another.
+pub const DEFAULT_DEMO_STREAM: &str = "demo";
+
 /// Arguments of `rotorwatch serve`.
 #[derive(Debug, clap::Args)]
 #[command(
@@ -48,9 +51,14 @@ pub struct ServeArgs {
         requires = "demo"
     )]
     pub fault_after: f64,
-    /// Demo: the stream name (default demo-<pid>, so that two demos never meet).
+    /// Demo: the stream name (default demo; the label `stream` of its metrics stays the
+    /// same across restarts). A second demo on the same host needs a name of its own.
     #[arg(long = "demo-stream", value_name = "NAME", requires = "demo")]
     pub demo_stream: Option<String>,
+    /// Do not build a missing or stale signature library at start: the match stays
+    /// unavailable until `rotorwatch signatures build --config FILE` has built it.
+    #[arg(long = "no-build-signatures")]
+    pub no_build_signatures: bool,
     /// Log format on stderr; RUST_LOG filters (default info).
     #[arg(long = "log-format", value_enum, default_value_t = LogFormat::Human)]
     pub log_format: LogFormat,
@@ -133,7 +141,7 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
         let stream = a
             .demo_stream
             .clone()
-            .unwrap_or_else(|| format!("demo-{}", std::process::id()));
+            .unwrap_or_else(|| DEFAULT_DEMO_STREAM.to_string());
         let cfg = ServeConfig::demo(&stream);
         let demo = DemoOptions {
             stream,
@@ -163,6 +171,8 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
         config,
         demo,
         shutdown_deadline: Duration::from_secs_f64(a.shutdown_timeout),
+        config_path: if a.demo { None } else { a.config.clone() },
+        build_signatures: !a.no_build_signatures,
     })?;
     Ok(ExitCode::SUCCESS)
 }

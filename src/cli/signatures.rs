@@ -28,12 +28,13 @@ pub struct SignaturesArgs {
 /// The `signatures` subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum SignaturesCommand {
-    /// Simulate every bearing of the configuration over the speed grid, healthy and with
-    /// outer-race, inner-race and ball defects of each size, analyse each record as live
-    /// data is analysed, and write the library. Entries whose inputs did not change are
-    /// reused from the existing library.
+    /// Simulate every bearing of the configuration (without --config or --bearing: every
+    /// bearing of the catalogue) over the speed grid, healthy and with outer-race,
+    /// inner-race and ball defects of each size, analyse each record as live data is
+    /// analysed, and write the library. Entries whose inputs did not change are reused
+    /// from the existing library.
     #[command(
-        after_help = "The configuration is the daemon's TOML file: its [signatures] table (speed grid rpm_from, rpm_to, rpm_step; sizes_m; record_seconds; transient_periods; rate_hz; noise_rms; slip_rms; seed; model) and the bearing of each [[channels]] entry are read, every other key is ignored. Without --config the defaults are used (600-1800 r/min every 60, sizes 0.3 and 0.6 mm, 2 s per record, sensor noise 0.2 m/s² RMS, 1 % random slip).\n\nExamples:\n  rotorwatch signatures build --config rotorwatch.toml\n  rotorwatch signatures build --bearing cwru-6205 --bearing mfpt --library lib.json"
+        after_help = "The configuration is the daemon's TOML file: its [signatures] table (speed grid rpm_from, rpm_to, rpm_step; sizes_m; record_seconds; transient_periods; rate_hz; noise_rms; slip_rms; seed; model) and the bearing of each [[channels]] entry are read, every other key is ignored. Without --config the defaults are used (600-1800 r/min every 60, sizes 0.3 and 0.6 mm, 2 s per record, sensor noise 0.2 m/s² RMS, 1 % random slip). When neither the configuration nor --bearing names a bearing, every bearing of the catalogue is built: without arguments, the library that `rotorwatch analyze` reads by default.\n\nExamples:\n  rotorwatch signatures build\n  rotorwatch signatures build --config rotorwatch.toml\n  rotorwatch signatures build --bearing cwru-6205 --bearing mfpt --library lib.json"
     )]
     Build(BuildArgs),
     /// Print what a library holds: provenance, grid, bearings and entries.
@@ -153,10 +154,20 @@ fn run_build(args: &BuildArgs) -> Result<ExitCode> {
     };
     let mut seen = std::collections::BTreeSet::new();
     bearings.retain(|b| seen.insert(b.clone()));
+    let catalogue = Catalogue::builtin();
     if bearings.is_empty() {
-        return Err(usage(
-            "no bearing to build: give --bearing NAME, or --config FILE whose [[channels]] name their bearing".into(),
-        ));
+        // Nothing names a bearing: the library `analyze` reads by default, of every
+        // bearing it knows.
+        bearings = catalogue.names().into_iter().map(String::from).collect();
+        eprintln!(
+            "rotorwatch: {}: building every bearing of the catalogue ({})",
+            if args.config.is_some() {
+                "the configuration's channels name no bearing"
+            } else {
+                "no --config or --bearing"
+            },
+            bearings.join(", ")
+        );
     }
     let library_path = args
         .library
@@ -198,7 +209,6 @@ fn run_build(args: &BuildArgs) -> Result<ExitCode> {
     if threads == 0 {
         return Err(usage("--threads must be at least 1".into()));
     }
-    let catalogue = Catalogue::builtin();
     let created = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());

@@ -228,15 +228,23 @@ pub fn library_path(cfg: &ServeConfig) -> std::path::PathBuf {
 pub fn load_library(cfg: &ServeConfig) -> Result<Library, String> {
     let path = library_path(cfg);
     let lib = Library::load(&path).map_err(|e| e.to_string())?;
-    let model = match &cfg.signatures.model {
-        None => crate::sim::params::PAPER_RIG.to_string(),
-        Some(m) => std::fs::read_to_string(m)
-            .map_err(|e| format!("reading signatures.model {}: {e}", m.display()))?,
-    };
-    lib.check_parameters(&cfg.signatures, &model).map_err(|e| {
-        format!("{e}; rebuild it with `rotorwatch signatures build --config <this config>`")
-    })?;
+    let model = library_model(cfg)?;
+    lib.check_parameters(&cfg.signatures, &model)
+        .map_err(|e| e.to_string())?;
     Ok(lib)
+}
+
+/// The rotor model text of `cfg`'s `[signatures]` table: its `model` file, else the
+/// shipped paper rig.
+///
+/// # Errors
+/// The model file cannot be read.
+pub fn library_model(cfg: &ServeConfig) -> Result<String, String> {
+    match &cfg.signatures.model {
+        None => Ok(crate::sim::params::PAPER_RIG.to_string()),
+        Some(m) => std::fs::read_to_string(m)
+            .map_err(|e| format!("reading signatures.model {}: {e}", m.display())),
+    }
 }
 
 impl std::fmt::Debug for Monitor {

@@ -8,6 +8,7 @@
 //! thread is joined within the deadline, and the process exits 0.
 
 pub mod demo;
+pub mod signatures;
 
 use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
 use crate::alarms::notify::{AlertmanagerSink, Notifier, WebhookSink, secret_key};
@@ -51,56 +52,6 @@ pub fn init_logging(format: LogFormat) {
     };
 }
 
-/// Builds the demo's signature library (the paper bearing over the demo config's small
-/// speed grid) on a thread of its own, at low cost to the analysis, saves it under the
-/// data directory and puts it in force; the next start finds it there.
-fn demo_library(cfg: &ServeConfig, slot: &crate::monitor::LibrarySlot) -> std::io::Result<()> {
-    let cfg = cfg.clone();
-    let slot = slot.clone();
-    std::thread::Builder::new()
-        .name("demo-signatures".into())
-        .spawn(move || {
-            let path = crate::monitor::library_path(&cfg);
-            let catalogue = Catalogue::builtin();
-            let bearings: Vec<String> = {
-                let mut b: Vec<String> = cfg.channels.iter().map(|c| c.bearing.clone()).collect();
-                b.dedup();
-                b
-            };
-            info!(library = %path.display(), bearings = %bearings.join(", "), "building the demo's signature library (one thread; the match is unavailable until it is done)");
-            let t0 = std::time::Instant::now();
-            let created = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs());
-            let req = crate::signatures::BuildRequest {
-                spec: &cfg.signatures,
-                model_toml: crate::sim::params::PAPER_RIG,
-                model_source: "built-in config/paper_rig.toml",
-                catalogue: &catalogue,
-                bearings: &bearings,
-                previous: None,
-                threads: 1,
-                path: &path,
-                created_unix_s: created,
-            };
-            let built = match crate::signatures::build(&req, &mut |_| {}) {
-                Ok(b) => b,
-                Err(e) => return warn!("the demo's signature library failed to build: {e}"),
-            };
-            if let Err(e) = built.library.save(&path) {
-                return warn!("the demo's signature library could not be saved: {e}");
-            }
-            slot.replace(crate::monitor::load_library(&cfg));
-            info!(
-                library = %path.display(),
-                signatures = built.simulated,
-                seconds = format_args!("{:.1}", t0.elapsed().as_secs_f64()),
-                "demo signature library built: every report is matched from now on"
-            );
-        })
-        .map(|_| ())
-}
-
 /// What `serve` runs.
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
@@ -110,6 +61,10 @@ pub struct ServeOptions {
     pub demo: Option<demo::DemoOptions>,
     /// Longest wait for threads at shutdown.
     pub shutdown_deadline: Duration,
+    /// The configuration file it was read from (for the hints in the log).
+    pub config_path: Option<std::path::PathBuf>,
+    /// Build the signature library's missing entries in the background at start.
+    pub build_signatures: bool,
 }
 
 /// Metrics, the alarm engine, and a log line per verdict change.
@@ -271,14 +226,25 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     });
     let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
     metrics.register_monitor(&monitor);
-    match &*monitor.library.current() {
-        Ok(lib) => info!(
-            library = %lib.path().display(),
-            bearings = %lib.bearing_names().join(", "),
-            "signature library loaded: every report is matched"
-        ),
-        Err(reason) => warn!("signature match unavailable: {reason}"),
-    }
+    metrics.register_alarms(&monitor.channels, &cfg.alarms.rules());
+    metrics.register_sinks(
+        &webhooks
+            .iter()
+            .map(|w| w.name.clone())
+            .chain(
+                alertmanager
+                    .is_some()
+                    .then(|| crate::alarms::notify::ALERTMANAGER.to_string()),
+            )
+            .collect::<Vec<_>>(),
+    );
+    signatures::ensure(
+        cfg,
+        &monitor.library,
+        &metrics,
+        opts.config_path.as_deref(),
+        opts.build_signatures,
+    );
     let wake = Arc::new(tokio::sync::Notify::new());
     let engine = {
         let m = metrics.clone();
@@ -309,12 +275,6 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
         Some(d) => Some(demo::start(d.clone()).context("starting the demo publisher")?),
         None => None,
     };
-    if opts.demo.is_some()
-        && !crate::monitor::library_path(cfg).exists()
-        && let Err(e) = demo_library(cfg, &monitor.library)
-    {
-        warn!("the demo's signature library is not being built: {e}");
-    }
     let notifier = {
         let m = metrics.clone();
         Notifier::new(
@@ -323,6 +283,13 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             alertmanager,
             labels(&monitor.channels),
             Arc::new(move |sink, outcome| m.on_delivery(sink, outcome)),
+        )
+        .with_rule_kinds(
+            cfg.alarms
+                .rules()
+                .iter()
+                .map(|r| (r.name.clone(), r.kind.name()))
+                .collect(),
         )
     };
     let monitor = Arc::new(monitor);

@@ -67,11 +67,26 @@ pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// code than the code that matches against it would be stale without saying so.
 pub const CHAIN_REVISION: &str = env!("ROTORWATCH_CHAIN_REVISION");
 
+/// The command that builds the library `path` for `bearings` with the default grid (the
+/// library `analyze` reads): the hint printed where a library is missing or unusable.
+pub fn build_command(path: &Path, bearings: &[&str]) -> String {
+    let mut cmd = String::from("rotorwatch signatures build");
+    for b in bearings {
+        cmd.push_str(" --bearing ");
+        cmd.push_str(b);
+    }
+    if path != Path::new(DEFAULT_LIBRARY_PATH) {
+        cmd.push_str(" --library ");
+        cmd.push_str(&path.display().to_string());
+    }
+    cmd
+}
+
 /// Why a library could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum LibraryError {
     /// No file at the path.
-    #[error("no signature library at {path} (build one with `rotorwatch signatures build`)")]
+    #[error("no signature library at {}", path.display())]
     Missing {
         /// The path.
         path: PathBuf,
@@ -94,7 +109,8 @@ pub enum LibraryError {
     },
     /// The file has another format version.
     #[error(
-        "signature library {path} has format version {found}, this rotorwatch reads version {expected} (rebuild it with `rotorwatch signatures build`)"
+        "signature library {} has format version {found}, this rotorwatch reads version {expected}",
+        path.display()
     )]
     OtherVersion {
         /// The path.
@@ -106,7 +122,8 @@ pub enum LibraryError {
     },
     /// The library was built for other parameters than the ones in force.
     #[error(
-        "signature library {path} was built for other parameters ({detail}); rebuild it with `rotorwatch signatures build`"
+        "signature library {} was built for other parameters ({detail})",
+        path.display()
     )]
     OtherParameters {
         /// The path.

@@ -3,6 +3,33 @@
 //! configuration, the sequence tracker (gaps, restarts) and the per-channel ring buffers the
 //! planar payload is de-interleaved into.
 //!
+//! # The ABI a publisher in another language writes
+//!
+//! A frame is one iceoryx2 publish-subscribe sample on the service `rotorwatch/<stream>`:
+//! the payload a slice of `f32` (iceoryx2 type name `f32`), planar (all samples of
+//! channel 0, then channel 1, …), and the user header [`FrameHeader`], registered under
+//! the type name [`FRAME_HEADER_TYPE_NAME`], 56 bytes, alignment 8, native (little-endian
+//! on every supported host) byte order, no padding:
+//!
+//! | offset | type  | field                 | meaning                                          |
+//! |-------:|-------|-----------------------|--------------------------------------------------|
+//! |      0 | `u32` | `version`             | [`FRAME_ABI_VERSION`] (1)                        |
+//! |      4 | `u32` | `channel_count`       | channels in the frame, as configured             |
+//! |      8 | `u32` | `samples_per_channel` | samples of each channel, 1 to the configured max |
+//! |     12 | `u32` | `flags`               | bit 0: `shaft_speed_hz` is a tachometer reading  |
+//! |     16 | `f64` | `sample_rate_hz`      | Hz, the same in every frame of the stream        |
+//! |     24 | `u64` | `seq`                 | 0, 1, 2 … per frame; a reset is a restart        |
+//! |     32 | `u64` | `first_sample_index`  | stream index of the frame's first sample         |
+//! |     40 | `u64` | `timestamp_ns`        | UNIX time of the first sample, ns                |
+//! |     48 | `f64` | `shaft_speed_hz`      | Hz, read when `flags` bit 0 is set               |
+//!
+//! The service settings must be the daemon's for `open_or_create` to agree: no safe
+//! overflow, history 0, subscriber buffer [`crate::ingest::shm::SUBSCRIBER_BUFFER_FRAMES`]
+//! frames. After each frame a publisher notifies the event service
+//! `rotorwatch/<stream>/ready` (the daemon also polls, so a lost notification costs only
+//! latency). `deploy/python/rotorwatch_publisher.py` does all of this with iceoryx2's
+//! Python binding; in C the header is the `struct` of the table.
+//!
 //! Everything here is pure and allocation-free on the hot path: the checks return a small
 //! `Copy` [`Reject`] and the caller counts. The only foreign name is iceoryx2's
 //! `ZeroCopySend` derive, which marks the header as safe to place in shared memory.

@@ -13,6 +13,8 @@
 
 mod stack;
 
+use rotorwatch::alarms::notify::{AlertRule, ChannelLabels, am_alert};
+use rotorwatch::alarms::rules::Level;
 use serde_json::Value;
 use serde_norway::Value as Yaml;
 use stack::{BIN, Demo, encode, get_json, root, tool, wait_for};
@@ -459,10 +461,238 @@ fn amtool_checks_the_alertmanager_config() {
     let Some(amtool) = tool("amtool") else {
         return;
     };
-    let out = run(Command::new(amtool)
-        .args(["check-config"])
-        .arg(deploy("alertmanager/alertmanager.yml")));
+    let config = deploy("alertmanager/alertmanager.yml");
+    let out = run(Command::new(&amtool).args(["check-config"]).arg(&config));
     assert_ok("amtool check-config", &out);
+
+    // One vocabulary: every severity of the Prometheus rules and of the daemon's levels
+    // is one the routes know, and amtool routes each where it belongs.
+    let rules = yaml(&deploy("prometheus/rules/rotorwatch.rules.yml"));
+    let mut severities = BTreeSet::new();
+    for g in rules["groups"].as_sequence().unwrap() {
+        for r in g["rules"].as_sequence().unwrap() {
+            severities.insert(s(&r["labels"]["severity"], "severity").to_string());
+        }
+    }
+    for l in [Level::Alert, Level::Danger, Level::SensorFault] {
+        severities.insert(l.severity().to_string());
+    }
+    assert_eq!(
+        severities,
+        BTreeSet::from(["critical".to_string(), "warning".to_string()]),
+        "the rules and the daemon speak one severity vocabulary"
+    );
+    let route = |labels: &[String]| -> String {
+        let out = run(Command::new(&amtool)
+            .args(["config", "routes", "test", "--config.file"])
+            .arg(&config)
+            .args(labels));
+        assert_ok("amtool config routes test", &out);
+        String::from_utf8_lossy(&out.stdout).trim().to_string()
+    };
+    for (level, receiver) in [
+        (Level::Alert, "maintenance"),
+        (Level::SensorFault, "maintenance"),
+        (Level::Danger, "on-call"),
+    ] {
+        let labels = alert_labels(&daemon_alert(
+            "m1",
+            "de",
+            "bearing-verdict",
+            "verdict",
+            level,
+        ));
+        assert_eq!(
+            route(&labels),
+            receiver,
+            "the daemon's {} alarm",
+            level.name()
+        );
+    }
+    assert_eq!(
+        route(&[
+            "alertname=RotorwatchDown".into(),
+            "severity=critical".into()
+        ]),
+        "on-call"
+    );
+    assert_eq!(
+        route(&[
+            "alertname=RotorwatchBearingDefect".into(),
+            "severity=warning".into()
+        ]),
+        "maintenance"
+    );
+}
+
+/// The alert the daemon sends Alertmanager for an alarm at `level`.
+fn daemon_alert(machine: &str, channel: &str, rule: &str, kind: &str, level: Level) -> Value {
+    am_alert(
+        channel,
+        AlertRule { name: rule, kind },
+        level.name(),
+        &ChannelLabels {
+            machine: machine.into(),
+            bearing: "cwru-6205".into(),
+        },
+        "test",
+        0,
+        0,
+    )
+}
+
+/// An alert's labels as amtool takes them: `name=value`, alertname first.
+fn alert_labels(alert: &Value) -> Vec<String> {
+    let labels = alert["labels"].as_object().expect("labels");
+    let mut out = vec![format!(
+        "alertname={}",
+        labels["alertname"].as_str().unwrap()
+    )];
+    out.extend(
+        labels
+            .iter()
+            .filter(|(k, _)| *k != "alertname")
+            .map(|(k, v)| format!("{k}={}", v.as_str().unwrap())),
+    );
+    out
+}
+
+/// What the rule RotorwatchBearingDefect fires with: its `by` labels and its own.
+fn defect_rule_labels(machine: &str, channel: &str) -> Vec<String> {
+    let rules = yaml(&deploy("prometheus/rules/rotorwatch.rules.yml"));
+    let rule = rules["groups"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .flat_map(|g| g["rules"].as_sequence().unwrap())
+        .find(|r| r["alert"] == "RotorwatchBearingDefect")
+        .expect("the rule RotorwatchBearingDefect")
+        .clone();
+    let expr = s(&rule["expr"], "expr");
+    let by = expr
+        .split_once("by (")
+        .and_then(|(_, rest)| rest.split_once(')'))
+        .expect("max by (...)")
+        .0;
+    let mut out = vec!["alertname=RotorwatchBearingDefect".to_string()];
+    for l in by.split(',').map(str::trim) {
+        out.push(match l {
+            "machine" => format!("machine={machine}"),
+            "channel" => format!("channel={channel}"),
+            "instance" => "instance=host-1:8080".into(),
+            "bearing" => "bearing=cwru-6205".into(),
+            "class" => "class=ball".into(),
+            other => panic!("the defect rule groups by {other}: give it a test value"),
+        });
+    }
+    out.push(format!(
+        "severity={}",
+        s(&rule["labels"]["severity"], "severity")
+    ));
+    out
+}
+
+#[test]
+fn alertmanager_mutes_the_defect_rule_while_the_daemon_alarm_fires() {
+    let (Some(amtool), Some(am)) = (
+        tool("amtool"),
+        ["/usr/bin/prometheus-alertmanager", "/usr/bin/alertmanager"]
+            .into_iter()
+            .map(PathBuf::from)
+            .find(|p| p.is_file())
+            .or_else(|| tool("alertmanager")),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let port = stack::free_port();
+    let mut child = Command::new(am)
+        .arg(format!(
+            "--config.file={}",
+            deploy("alertmanager/alertmanager.yml").display()
+        ))
+        .arg(format!("--storage.path={}", dir.path().display()))
+        .arg(format!("--web.listen-address=127.0.0.1:{port}"))
+        .arg(format!(
+            "--cluster.listen-address=127.0.0.1:{}",
+            stack::free_port()
+        ))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("Alertmanager starts");
+    struct Kill<'a>(&'a mut Child);
+    impl Drop for Kill<'_> {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let _kill = Kill(&mut child);
+    let url = format!("--alertmanager.url=http://127.0.0.1:{port}");
+    wait_for("Alertmanager to answer", Duration::from_secs(30), || {
+        stack::http("GET", port, "/-/ready").filter(|(s, _)| *s == 200)
+    });
+    let add = |labels: &[String]| {
+        let out = run(Command::new(&amtool)
+            .args(["alert", "add", &url])
+            .args(labels));
+        assert_ok("amtool alert add", &out);
+    };
+    // Channel de: the daemon's verdict alarm and the defect rule; channel nde: the rule
+    // and an ISO 20816 alarm of the daemon, which is another finding.
+    add(&defect_rule_labels("m1", "de"));
+    add(&alert_labels(&daemon_alert(
+        "m1",
+        "de",
+        "bearing-verdict",
+        "verdict",
+        Level::Danger,
+    )));
+    add(&defect_rule_labels("m1", "nde"));
+    add(&alert_labels(&daemon_alert(
+        "m1",
+        "nde",
+        "iso20816-velocity",
+        "iso20816",
+        Level::Alert,
+    )));
+    let state = |channel: &str| -> (String, usize) {
+        let out = run(Command::new(&amtool)
+            .args(["alert", "query", "--inhibited", "-o", "json", &url])
+            .arg("alertname=RotorwatchBearingDefect")
+            .arg(format!("channel={channel}")));
+        assert_ok("amtool alert query", &out);
+        let v: Value = serde_json::from_slice(&out.stdout).expect("amtool's JSON");
+        let a = &v.as_array().expect("alerts")[0];
+        (
+            a["status"]["state"].as_str().unwrap_or("").to_string(),
+            a["status"]["inhibitedBy"].as_array().map_or(0, Vec::len),
+        )
+    };
+    wait_for(
+        "both defect alerts in Alertmanager",
+        Duration::from_secs(20),
+        || {
+            let out = run(Command::new(&amtool)
+                .args(["alert", "query", "--inhibited", "-o", "json", &url])
+                .arg("alertname=RotorwatchBearingDefect"));
+            let v: Value = serde_json::from_slice(&out.stdout).ok()?;
+            (v.as_array()?.len() == 2).then_some(())
+        },
+    );
+    let (de_state, de_by) = state("de");
+    assert_eq!(
+        (de_state.as_str(), de_by),
+        ("suppressed", 1),
+        "the daemon's verdict alarm mutes the rule's alert"
+    );
+    let (nde_state, nde_by) = state("nde");
+    assert_eq!(
+        (nde_state.as_str(), nde_by),
+        ("active", 0),
+        "an ISO 20816 alarm does not mute a defect"
+    );
 }
 
 /// The unit's directives, `key -> values` (a key may repeat).
@@ -988,5 +1218,283 @@ fn dashboards_use_a_datasource_variable_and_link_channels_to_the_viewer() {
         vars.iter()
             .any(|v| v["name"] == "channel" && v["type"] == "query"),
         "a channel variable"
+    );
+}
+
+/// The HEALTHCHECK of the runtime stage: its exec-form command.
+fn healthcheck_command() -> Vec<String> {
+    let text = read(&deploy("container/Containerfile")).replace("\\\n", " ");
+    let line = text
+        .lines()
+        .map(str::trim)
+        .find(|l| l.starts_with("HEALTHCHECK "))
+        .expect("a HEALTHCHECK in the Containerfile");
+    let cmd = line
+        .split_once(" CMD ")
+        .expect("HEALTHCHECK ... CMD [...]")
+        .1;
+    serde_json::from_str(cmd.trim()).unwrap_or_else(|e| panic!("HEALTHCHECK CMD {cmd}: {e}"))
+}
+
+#[test]
+fn containerfile_healthcheck_asks_healthz_of_a_running_daemon() {
+    let cmd = healthcheck_command();
+    assert_eq!(
+        cmd[0], "bash",
+        "the slim image has bash, no HTTP client: {cmd:?}"
+    );
+    let script = cmd.last().unwrap();
+    assert!(script.contains("127.0.0.1/8080"), "{script}");
+    assert!(script.contains("/healthz"), "{script}");
+    let check = |port: u16| {
+        Command::new(&cmd[0])
+            .args(&cmd[1..cmd.len() - 1])
+            .arg(script.replace("127.0.0.1/8080", &format!("127.0.0.1/{port}")))
+            .stderr(Stdio::null())
+            .status()
+            .expect("bash runs")
+    };
+    let closed = stack::free_port();
+    assert!(
+        !check(closed).success(),
+        "the health check passes with nothing listening"
+    );
+    let demo = Demo::start(3600.0);
+    assert!(
+        check(demo.port).success(),
+        "the health check fails on a serving daemon:\n{}",
+        demo.log()
+    );
+}
+
+/// The DaemonSet's init container: its shell script and where it mounts each volume.
+fn init_step(pod: &Yaml) -> (String, Vec<(String, String)>) {
+    let init = &pod["initContainers"][0];
+    let cmd = strings(&init["command"]);
+    assert_eq!(cmd[..2], ["sh".to_string(), "-c".to_string()], "{cmd:?}");
+    let mounts = init["volumeMounts"]
+        .as_sequence()
+        .expect("the init container's volumeMounts")
+        .iter()
+        .map(|m| {
+            (
+                s(&m["name"], "name").into(),
+                s(&m["mountPath"], "mountPath").into(),
+            )
+        })
+        .collect();
+    (cmd[2].clone(), mounts)
+}
+
+fn uid_of_this_process() -> u32 {
+    let out = run(Command::new("id").arg("-u"));
+    String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .parse()
+        .expect("id -u prints a number")
+}
+
+#[test]
+fn kubernetes_init_step_lets_the_pod_user_open_its_host_directories() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let objs = kube();
+    let ds = one(&objs, "DaemonSet");
+    let pod = &ds["spec"]["template"]["spec"];
+    let uid = pod["securityContext"]["runAsUser"]
+        .as_u64()
+        .expect("runAsUser");
+    let gid = pod["securityContext"]["runAsGroup"]
+        .as_u64()
+        .expect("runAsGroup");
+    let (script, init_mounts) = init_step(pod);
+    // Every hostPath the kubelet may create (root, 0755) is prepared by the init step, at
+    // the path the daemon mounts it.
+    let daemon_mounts: Vec<(String, String)> = pod["containers"][0]["volumeMounts"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                s(&m["name"], "name").into(),
+                s(&m["mountPath"], "mountPath").into(),
+            )
+        })
+        .collect();
+    let created: Vec<String> = pod["volumes"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .filter(|v| v["hostPath"]["type"] == "DirectoryOrCreate")
+        .map(|v| s(&v["name"], "name").to_string())
+        .collect();
+    assert!(created.len() >= 2, "state and iceoryx2: {created:?}");
+    for name in &created {
+        let at = daemon_mounts.iter().find(|(n, _)| n == name).map(|m| &m.1);
+        assert!(at.is_some(), "volume {name} is not mounted in the daemon");
+        assert_eq!(
+            init_mounts.iter().find(|(n, _)| n == name).map(|m| &m.1),
+            at,
+            "the init step prepares {name} where the daemon mounts it"
+        );
+    }
+
+    // The step run here as the kubelet would leave things, then the real daemon as the
+    // pod's user on what it prepared: in a mount namespace of its own, the prepared
+    // directory is iceoryx2's /tmp/iceoryx2, as the hostPath is in the pod.
+    if uid_of_this_process() != 0 {
+        if std::env::var("ROTORWATCH_REQUIRE_DATA").as_deref() == Ok("1") {
+            panic!("this test prepares directories as root; ROTORWATCH_REQUIRE_DATA=1 requires it");
+        }
+        eprintln!("skipping: the init step and setpriv need root");
+        return;
+    }
+    let (Some(setpriv), Some(unshare)) = (tool("setpriv"), tool("unshare")) else {
+        return;
+    };
+    // Under the target directory, not /tmp: the daemon's namespace mounts its own /tmp,
+    // and UID 10001 must reach every parent.
+    let base = tempfile::Builder::new()
+        .prefix("kube-hostpath-")
+        .tempdir_in(env!("CARGO_TARGET_TMPDIR"))
+        .expect("a directory");
+    std::fs::set_permissions(base.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let host_dirs = |tag: &str| -> Vec<(String, PathBuf)> {
+        created
+            .iter()
+            .map(|name| {
+                let d = base.path().join(format!("{tag}-{name}"));
+                std::fs::create_dir(&d).unwrap();
+                std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o755)).unwrap();
+                (name.clone(), d)
+            })
+            .collect()
+    };
+    let mount_of = |name: &str| -> String {
+        init_mounts
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap()
+            .1
+            .clone()
+    };
+    let prepare = |dirs: &[(String, PathBuf)]| {
+        let mut local = script.clone();
+        for (name, d) in dirs {
+            local = local.replace(&mount_of(name), &d.display().to_string());
+        }
+        assert_ok(
+            "the init step",
+            &run(Command::new("sh").arg("-c").arg(&local)),
+        );
+    };
+    let stream = stack::unique("kube");
+    let config = base.path().join("rotorwatch.toml");
+    std::fs::write(
+        &config,
+        read(&deploy("rotorwatch.toml")).replace("\"compressor-1\"", &format!("{stream:?}")),
+    )
+    .unwrap();
+    std::fs::set_permissions(&config, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let dir_of = |dirs: &[(String, PathBuf)], mount: &str| -> PathBuf {
+        let (name, _) = init_mounts.iter().find(|(_, p)| p == mount).unwrap();
+        dirs.iter().find(|(n, _)| n == name).unwrap().1.clone()
+    };
+    let start = |dirs: &[(String, PathBuf)], port: u16| -> (Child, PathBuf) {
+        let state = dir_of(dirs, "/var/lib/rotorwatch");
+        let ice = dir_of(dirs, "/tmp/iceoryx2");
+        let log = base.path().join(format!("serve-{port}.log"));
+        let child = Command::new(&unshare)
+            .args(["--mount", "sh", "-c"])
+            .arg(
+                "mount --make-rprivate / && mount -t tmpfs tmpfs /tmp && mkdir /tmp/iceoryx2 \
+                 && mount --bind \"$1\" /tmp/iceoryx2 && shift && exec \"$@\"",
+            )
+            .arg("sh")
+            .arg(&ice)
+            .arg(&setpriv)
+            .args([
+                format!("--reuid={uid}"),
+                format!("--regid={gid}"),
+                "--clear-groups".into(),
+            ])
+            .arg(BIN)
+            .args(["serve", "--no-build-signatures", "--config"])
+            .arg(&config)
+            .arg("--data-dir")
+            .arg(&state)
+            .args(["--bind", &format!("127.0.0.1:{port}")])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .expect("unshare runs");
+        (child, log)
+    };
+
+    // As the kubelet leaves them: the daemon cannot open its database and exits.
+    let bare = host_dirs("bare");
+    let (mut child, log) = start(&bare, stack::free_port());
+    let status = wait_for(
+        "the daemon on root-owned directories to exit",
+        Duration::from_secs(60),
+        || child.try_wait().ok().flatten(),
+    );
+    let said = read(&log);
+    assert!(
+        !status.success(),
+        "the daemon ran on a root-owned data_dir:\n{said}"
+    );
+    assert!(
+        said.contains("unable to open database file"),
+        "not the failure the init step prevents:\n{said}"
+    );
+
+    // Prepared by the init step: it serves, and its database belongs to the pod's user.
+    let prepared = host_dirs("prepared");
+    prepare(&prepared);
+    for (_, d) in &prepared {
+        let m = std::fs::metadata(d).unwrap();
+        assert_eq!(
+            (u64::from(m.uid()), u64::from(m.gid())),
+            (uid, gid),
+            "{}",
+            d.display()
+        );
+    }
+    let port = stack::free_port();
+    let (mut child, log) = start(&prepared, port);
+    let t0 = Instant::now();
+    let ok = loop {
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!(
+                "the daemon exited ({status}) on prepared directories:\n{}",
+                read(&log)
+            );
+        }
+        if stack::http("GET", port, "/healthz").is_some_and(|(s, _)| s == 200) {
+            break true;
+        }
+        if t0.elapsed() > Duration::from_secs(60) {
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(ok, "no /healthz in 60 s:\n{}", read(&log));
+    let db = dir_of(&prepared, "/var/lib/rotorwatch").join("alarms.sqlite");
+    let m =
+        std::fs::metadata(&db).unwrap_or_else(|e| panic!("{}: {e}\n{}", db.display(), read(&log)));
+    assert_eq!(
+        u64::from(m.uid()),
+        uid,
+        "the database belongs to the pod's user"
+    );
+    let ice = dir_of(&prepared, "/tmp/iceoryx2");
+    let ours = std::fs::read_dir(&ice).map(|d| d.count()).unwrap_or(0);
+    assert!(
+        ours > 0,
+        "iceoryx2 wrote nothing in the prepared {}",
+        ice.display()
     );
 }

@@ -69,7 +69,7 @@ impl Daemon {
         std::fs::write(&path, config).unwrap();
         let port = free_port();
         let child = Command::new(BIN)
-            .args(["serve", "--config"])
+            .args(["serve", "--no-build-signatures", "--config"])
             .arg(&path)
             .args(["--bind", &format!("127.0.0.1:{port}")])
             .stdout(Stdio::null())
@@ -639,7 +639,7 @@ speed = { source = "fixed", rpm = 0 }
     }
     // The same file stops `serve` before anything starts.
     let out = Command::new(BIN)
-        .args(["serve", "--config"])
+        .args(["serve", "--no-build-signatures", "--config"])
         .arg(&path)
         .output()
         .unwrap();
@@ -650,4 +650,319 @@ speed = { source = "fixed", rpm = 0 }
         .unwrap();
     assert_eq!(demo.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&demo.stderr).contains("/no/such/file.toml"));
+}
+
+/// (method, path) of every operation of the OpenAPI document.
+fn documented_operations(doc: &Value) -> std::collections::BTreeSet<(String, String)> {
+    let methods = [
+        "get", "put", "post", "delete", "options", "head", "patch", "trace",
+    ];
+    doc["paths"]
+        .as_object()
+        .expect("paths")
+        .iter()
+        .flat_map(|(path, item)| {
+            methods
+                .iter()
+                .filter(|m| item.get(**m).is_some())
+                .map(|m| (m.to_string(), path.clone()))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+#[test]
+fn the_openapi_document_lists_every_served_route_and_no_other() {
+    let doc: Value = serde_json::from_str(include_str!("../src/http/openapi.json"))
+        .expect("src/http/openapi.json is JSON");
+    let documented = documented_operations(&doc);
+    let served: std::collections::BTreeSet<(String, String)> = rotorwatch::http::ROUTES
+        .iter()
+        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .collect();
+    let undocumented: Vec<_> = served.difference(&documented).collect();
+    let unserved: Vec<_> = documented.difference(&served).collect();
+    assert!(
+        undocumented.is_empty(),
+        "served but missing from src/http/openapi.json: {undocumented:?}"
+    );
+    assert!(
+        unserved.is_empty(),
+        "in src/http/openapi.json but not served: {unserved:?}"
+    );
+
+    // ROUTES is what the router serves: each answers on a running daemon (an error of its
+    // own at worst, never the fallback's not_found nor a 405), and the daemon serves the
+    // document of the file.
+    let demo = stack::Demo::start(3600.0);
+    for (method, path) in rotorwatch::http::ROUTES {
+        let p = path.replace("{id}", "demo-healthy");
+        let (status, body) = stack::http(&method.to_uppercase(), demo.port, &p)
+            .unwrap_or_else(|| panic!("{method} {p}: no answer"));
+        let code = serde_json::from_str::<Value>(&body)
+            .ok()
+            .and_then(|v| v["error"]["code"].as_str().map(String::from));
+        assert!(
+            status != 405 && code.as_deref() != Some("not_found"),
+            "{method} {p}: {status} {body}"
+        );
+    }
+    let (status, body) = stack::http("GET", demo.port, "/api/v1/not-a-route").unwrap();
+    assert_eq!(status, 404, "{body}");
+    let (status, served_doc) = stack::must_get_json(demo.port, "/api/v1/openapi.json");
+    assert_eq!((status, &served_doc), (200, &doc));
+}
+
+/// `rotorwatch serve` with `args`, its stderr in `log`.
+fn spawn_serve(args: &[&str], log: &Path, dir: &Path) -> Child {
+    Command::new(BIN)
+        .arg("serve")
+        .args(args)
+        .current_dir(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap()
+}
+
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+#[test]
+fn the_daemon_builds_the_library_it_lacks_in_the_background_and_matches_from_then_on() {
+    let Some(path) = data("cwru/130.mat") else {
+        return;
+    };
+    let rpm = manifest_rpm(&path);
+    let dir = tempfile::tempdir().unwrap();
+    let stream = unique("sigbuild");
+    let cfg = dir.path().join("rotorwatch.toml");
+    // Two grid speeds around the record's: 14 entries.
+    std::fs::write(
+        &cfg,
+        format!(
+            r#"data_dir = "{data}"
+[analysis]
+window = 65536
+hop = 16384
+[signatures]
+rpm_from = 1750.0
+rpm_to = 1800.0
+rpm_step = 50.0
+[[streams]]
+name = "{stream}"
+channels = 3
+sample_rate_hz = 12000
+max_frame_samples = 1024
+[[channels]]
+id = "de"
+stream = "{stream}"
+index = 0
+machine = "cwru-rig"
+bearing = "cwru-6205"
+unit = "g"
+speed = {{ source = "fixed", rpm = {rpm} }}
+"#,
+            data = dir.path().join("data").display()
+        ),
+    )
+    .unwrap();
+    let port = free_port();
+    let log = dir.path().join("serve.log");
+    let bind = format!("127.0.0.1:{port}");
+    let cfg_s = cfg.to_str().unwrap();
+    let child = KillOnDrop(spawn_serve(
+        &["--config", cfg_s, "--bind", &bind],
+        &log,
+        dir.path(),
+    ));
+    let metric_of = |name: &str| -> Option<f64> {
+        let (_, text) = get(port, "/metrics")?;
+        metric(&text, name, &[])
+    };
+    wait_until(
+        "the background build to finish",
+        Duration::from_secs(180),
+        || {
+            metric_of("rotorwatch_signature_build_pending_entries") == Some(0.0)
+                && metric_of("rotorwatch_signature_build_entries_total") == Some(14.0)
+        },
+    );
+    let said = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        said.contains("building what it lacks in the background"),
+        "{said}"
+    );
+    assert!(said.contains("signature library built"), "{said}");
+    let out = Command::new(BIN)
+        .args(["publish", "--stream", &stream, "--file"])
+        .arg(&path)
+        .args(["--fs", "12000", "--rate", "max", "--frame-samples", "1024"])
+        .args(["--wait-for-subscriber", "10", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    wait_until("a matched report", Duration::from_secs(60), || {
+        let (_, c) = get_json(port, "/api/v1/channels/de");
+        c["report"]["signature_match"]["available"] == true
+    });
+    drop(child);
+
+    // The hint in the log does beforehand what the daemon did: every entry is there.
+    let hint = {
+        let lead = "to build it beforehand: `";
+        let at = said
+            .find(lead)
+            .unwrap_or_else(|| panic!("no hint in:\n{said}"))
+            + lead.len();
+        said[at..at + said[at..].find('`').unwrap()].to_string()
+    };
+    assert_eq!(
+        hint,
+        format!("rotorwatch signatures build --config {cfg_s}")
+    );
+    let words: Vec<&str> = hint.split_whitespace().collect();
+    let out = Command::new(BIN)
+        .args(&words[1..])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(printed.contains("0 simulated, 14 reused"), "{printed}");
+
+    // Started again, the daemon finds the library complete and builds nothing.
+    let log2 = dir.path().join("serve2.log");
+    let port2 = free_port();
+    let bind2 = format!("127.0.0.1:{port2}");
+    let _again = KillOnDrop(spawn_serve(
+        &["--config", cfg_s, "--bind", &bind2],
+        &log2,
+        dir.path(),
+    ));
+    wait_until(
+        "the restarted daemon's /metrics",
+        Duration::from_secs(20),
+        || get(port2, "/metrics").is_some_and(|(s, _)| s == 200),
+    );
+    let said = std::fs::read_to_string(&log2).unwrap();
+    assert!(said.contains("signature library loaded"), "{said}");
+    let (_, text) = get(port2, "/metrics").unwrap();
+    assert_eq!(
+        metric(&text, "rotorwatch_signature_build_entries_total", &[]),
+        Some(0.0)
+    );
+}
+
+#[test]
+fn the_demo_builds_its_library_without_calling_it_missing() {
+    let demo = stack::Demo::start(3600.0);
+    wait_until("the demo's library", Duration::from_secs(120), || {
+        demo.log().contains("signature library built")
+    });
+    let log = demo.log();
+    for line in log.lines().filter(|l| l.contains("WARN")) {
+        assert!(
+            !line.contains("signature") && !line.contains("build one"),
+            "the demo warns while it builds its own library: {line}"
+        );
+    }
+    wait_until(
+        "a matched report of demo-ball",
+        Duration::from_secs(60),
+        || {
+            let (_, c) = get_json(demo.port, "/api/v1/channels/demo-ball");
+            c["report"]["signature_match"]["available"] == true
+        },
+    );
+}
+
+#[test]
+fn the_demo_stream_keeps_its_name_and_a_second_demo_on_it_refuses_to_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let log = dir.path().join("demo.log");
+    let _first = KillOnDrop(spawn_serve(&["--demo", "--bind", &bind], &log, dir.path()));
+    wait_until("the demo's frames", Duration::from_secs(60), || {
+        get(port, "/metrics").is_some_and(|(_, m)| {
+            metric(
+                &m,
+                "rotorwatch_frames_received_total",
+                &[("stream", "demo")],
+            )
+            .is_some_and(|n| n > 0.0)
+        })
+    });
+    let (_, streams) = get_json(port, "/api/v1/streams");
+    assert_eq!(streams["streams"][0]["name"], "demo", "{streams}");
+    // Transitions of every channel and rule are there from the start, at 0, and the
+    // limits of the ISO 20816 rule (group 2, rigid) are exported in m/s.
+    let (_, m) = get(port, "/metrics").unwrap();
+    for channel in ["demo-healthy", "demo-ball"] {
+        for to in ["ok", "alert", "danger", "sensor_fault"] {
+            assert!(
+                metric(
+                    &m,
+                    "rotorwatch_alarm_transitions_total",
+                    &[
+                        ("channel", channel),
+                        ("rule", "bearing-verdict"),
+                        ("to", to)
+                    ]
+                )
+                .is_some(),
+                "no transitions series of {channel} to {to}"
+            );
+        }
+        for (level, v) in [("zone_b", 0.0014), ("alert", 0.0028), ("danger", 0.0045)] {
+            let got = metric(
+                &m,
+                "rotorwatch_alarm_limit",
+                &[("channel", channel), ("kind", "iso20816"), ("level", level)],
+            );
+            assert!(
+                got.is_some_and(|g| (g - v).abs() < 1e-12),
+                "{channel} {level}: {got:?}"
+            );
+        }
+    }
+    assert!(metric(&m, "rotorwatch_kurtosis", &[("channel", "demo-ball")]).is_some());
+    assert!(metric(&m, "rotorwatch_crest_factor", &[("channel", "demo-ball")]).is_some());
+
+    let log2 = dir.path().join("demo2.log");
+    let mut second = spawn_serve(
+        &["--demo", "--bind", &format!("127.0.0.1:{}", free_port())],
+        &log2,
+        dir.path(),
+    );
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = second.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(60) {
+            second.kill().ok();
+            panic!("a second demo on the stream demo kept running");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let said = std::fs::read_to_string(&log2).unwrap();
+    assert!(!status.success());
+    assert!(said.contains("--demo-stream"), "{said}");
 }

@@ -271,9 +271,17 @@ fn transitions(port: u16) -> Vec<Value> {
 fn check_deliveries(got: &Received, committed: &[Value]) {
     assert_eq!(got.bad_signatures, 0);
     let unique: HashSet<&String> = got.ids.iter().collect();
+    // msg_<transition>_<sink>_<the database's nonce>
+    let nonces: HashSet<&str> = got
+        .ids
+        .iter()
+        .map(|id| id.rsplit_once('_').unwrap().1)
+        .collect();
+    assert_eq!(nonces.len(), 1, "one database, one nonce: {nonces:?}");
+    let nonce = nonces.into_iter().next().unwrap_or_default();
     let want: HashSet<String> = committed
         .iter()
-        .map(|t| format!("msg_{}_hook", t["id"]))
+        .map(|t| format!("msg_{}_hook_{nonce}", t["id"]))
         .collect();
     assert_eq!(
         unique.len(),

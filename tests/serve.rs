@@ -12,7 +12,7 @@ use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader, Reject};
 use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
 use serde_json::Value;
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -644,10 +644,112 @@ speed = { source = "fixed", rpm = 0 }
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    let demo = Command::new(BIN)
-        .args(["check-config", "/no/such/file.toml"])
+    // A file that is missing, not a file, or not UTF-8 is a configuration error too:
+    // exit 2, so that systemd's RestartPreventExitStatus=2 does not restart in a loop.
+    let latin1 = dir.path().join("latin1.toml");
+    std::fs::write(&latin1, b"data_dir = \"/var/lib/r\xf6torwatch\"\n").unwrap();
+    for (file, says) in [
+        (PathBuf::from("/no/such/file.toml"), "/no/such/file.toml"),
+        (dir.path().to_path_buf(), "cannot read the config file"),
+        (latin1, "not UTF-8"),
+    ] {
+        for cmd in [&["check-config"][..], &["serve", "--config"][..]] {
+            let out = Command::new(BIN).args(cmd).arg(&file).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{cmd:?} {}: {err}",
+                file.display()
+            );
+            assert!(err.contains(says), "{err}");
+        }
+    }
+}
+
+#[test]
+fn check_config_bounds_every_duration_and_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = r#"
+[[streams]]
+name = "s1"
+channels = 1
+[[channels]]
+id = "x"
+stream = "s1"
+index = 0
+bearing = "cwru-6205"
+speed = { source = "fixed", rpm = 1800 }
+"#;
+    let check = |extra: &str, env: &[(&str, &str)]| {
+        let path = dir.path().join("c.toml");
+        std::fs::write(&path, format!("{base}{extra}")).unwrap();
+        let out = Command::new(BIN)
+            .arg("check-config")
+            .arg(&path)
+            .env_remove("ROTORWATCH_API_TOKEN")
+            .envs(env.iter().copied())
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    assert_eq!(check("", &[]).0, Some(0));
+    for (extra, key) in [
+        (
+            "[alarms.alertmanager]\nurl = \"http://127.0.0.1:9093\"\nresend_s = 4611686018427387904\n",
+            "alarms.alertmanager.resend_s",
+        ),
+        (
+            "[alarms.alertmanager]\nurl = \"http://127.0.0.1:9093\"\nmax_age_s = 18446744073709551615\n",
+            "alarms.alertmanager.max_age_s",
+        ),
+        (
+            "[[alarms.webhooks]]\nname = \"h\"\nurl = \"http://127.0.0.1:1/\"\nsecret = \"s\"\nmax_age_s = 18446744073709551000\n",
+            "alarms.webhooks[0].max_age_s",
+        ),
+        (
+            "[[alarms.webhooks]]\nname = \"h\"\nurl = \"http://127.0.0.1:1/\"\nsecret = \"s\"\ntimeout_ms = 18446744073709551000\n",
+            "alarms.webhooks[0].timeout_ms",
+        ),
+        ("[alarms]\nretain_days = 0\n", "alarms.retain_days"),
+    ] {
+        let (code, err) = check(extra, &[]);
+        assert_eq!(code, Some(2), "{extra}: {err}");
+        assert!(err.contains(key), "{key} missing from: {err}");
+    }
+    let env_token =
+        "[[alarms.tokens]]\nname = \"ops\"\ntoken_env = \"RW_TEST_TOKEN\"\nrights = [\"ack\"]\n";
+    let (code, err) = check(env_token, &[("RW_TEST_TOKEN", "x")]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("alarms.tokens[0].token") && err.contains("RW_TEST_TOKEN"),
+        "{err}"
+    );
+    assert_eq!(
+        check(env_token, &[("RW_TEST_TOKEN", "a-long-enough-token-1")]).0,
+        Some(0)
+    );
+    let (code, err) = check("", &[("ROTORWATCH_API_TOKEN", "short")]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("ROTORWATCH_API_TOKEN"), "{err}");
+    // The daemon refuses a short token from the environment before it starts.
+    let path = dir.path().join("c.toml");
+    std::fs::write(&path, format!("{base}{env_token}")).unwrap();
+    let out = Command::new(BIN)
+        .args(["serve", "--config"])
+        .arg(&path)
+        .env("RW_TEST_TOKEN", "x")
         .output()
         .unwrap();
-    assert_eq!(demo.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&demo.stderr).contains("/no/such/file.toml"));
+    assert_eq!(out.status.code(), Some(2));
+    let out = Command::new(BIN)
+        .args(["serve", "--config"])
+        .arg(&path)
+        .env_remove("RW_TEST_TOKEN")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "a token variable not set");
 }

@@ -9,7 +9,7 @@
 
 use super::notify::{ALERTMANAGER, ChannelLabels, am_alert, now_ms};
 use super::rules::{AlarmState, FAMILIES, Level, Observation, Rule, RuleKind, RuleSpec};
-use super::store::{NewTransition, Store, StoreError};
+use super::store::{NewTransition, Retention, Store, StoreError};
 use crate::ingest::stream::IngestStats;
 use crate::monitor::report::SPECTRUM_POINTS;
 use crate::monitor::{Channel, Latest, ReportSink};
@@ -119,7 +119,12 @@ pub struct Outlets {
     pub alertmanager_lease: Option<Duration>,
     /// Notified after each commit, so that the notifier delivers at once.
     pub wake: Arc<tokio::sync::Notify>,
+    /// How much history the database keeps.
+    pub retention: Retention,
 }
+
+/// Between two pruning passes of the history.
+const PRUNE_EVERY: Duration = Duration::from_secs(600);
 
 impl AlarmEngine {
     /// Restores the alarms from `store` and starts the thread.
@@ -138,6 +143,7 @@ impl AlarmEngine {
             sinks,
             alertmanager_lease,
             wake,
+            retention,
         } = outlets;
         let now = now_ms();
         let stored = store.alarms()?;
@@ -197,6 +203,8 @@ impl AlarmEngine {
             index: HashMap::new(),
             by_channel: Vec::new(),
             started: Instant::now(),
+            retention,
+            prune_at: Instant::now(),
         };
         engine.index = engine
             .channels
@@ -297,6 +305,9 @@ struct Engine {
     by_channel: Vec<std::ops::Range<usize>>,
     /// When the engine started.
     started: Instant,
+    retention: Retention,
+    /// When the next pruning step is due.
+    prune_at: Instant,
 }
 
 fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
@@ -373,6 +384,7 @@ impl Engine {
             if last_tick.elapsed() >= Duration::from_secs(1) {
                 last_tick = Instant::now();
                 self.tick();
+                self.prune();
             }
             self.flush();
             std::thread::sleep(BATCH_PAUSE);
@@ -428,6 +440,27 @@ impl Engine {
         let o = self.observation(ci, latest);
         for si in self.by_channel[ci].clone() {
             self.step(si, &o, Some(latest));
+        }
+    }
+
+    /// A step of retention when one is due: a full step leaves more to do at the next
+    /// tick, a short one ends the pass.
+    fn prune(&mut self) {
+        if Instant::now() < self.prune_at {
+            return;
+        }
+        match self.store.prune(now_ms(), &self.retention) {
+            Ok(n) if n > 0 => {
+                info!(rows = n, "old alarm history deleted (retention)");
+                if n < super::store::PRUNE_BATCH {
+                    self.prune_at = Instant::now() + PRUNE_EVERY;
+                }
+            }
+            Ok(_) => self.prune_at = Instant::now() + PRUNE_EVERY,
+            Err(e) => {
+                warn!("retention: {e}");
+                self.prune_at = Instant::now() + PRUNE_EVERY;
+            }
         }
     }
 
@@ -547,7 +580,7 @@ impl Engine {
                     &labels,
                     &message,
                     now,
-                    now + lease.as_millis() as i64,
+                    now.saturating_add(super::notify::millis(lease)),
                 ));
             }
             outbox.push((ALERTMANAGER.into(), Value::Array(alerts)));

@@ -6,8 +6,14 @@
 //! `webhook-signature` (`v1,` + base64 of HMAC-SHA256 over `id.timestamp.body`, keyed by
 //! the secret — a `whsec_` secret is base64 after its prefix, any other is taken as
 //! bytes). A sink's rows go out one at a time, oldest first, so a channel's notifications
-//! arrive in order; a failure is retried with exponential backoff and jitter until the
-//! row's maximum age, then kept as a dead letter; HTTP 410 disables the sink.
+//! arrive in order. A failure (no answer, 5xx, 408, 425, 429) is retried with exponential
+//! backoff and jitter, at most [`BACKOFF_CAP`] apart so that a receiver that comes back is
+//! served within seconds, until the row's maximum age, then kept as a dead letter. A
+//! refusal (any other 4xx) is tried `max_refusals` times and then kept as a dead letter,
+//! so that one message the receiver will never take does not hold back the others. HTTP
+//! 410 Gone pauses the sink: its rows wait, new ones queue, and nothing is sent until the
+//! sink is resumed (`POST /api/v1/notifications/{sink}/resume` or `rotorwatch
+//! notifications resume`).
 //!
 //! Alertmanager receives `POST /api/v2/alerts` for every transition (firing with a lease
 //! in `endsAt`, or resolved), and every active alarm again each `resend` interval, as
@@ -36,6 +42,8 @@ pub struct WebhookSink {
     pub timeout: Duration,
     /// Oldest a row may get before it is a dead letter.
     pub max_age: Duration,
+    /// Attempts a refused row (4xx other than 408, 410, 425, 429) gets.
+    pub max_refusals: u32,
 }
 
 /// The Alertmanager sink.
@@ -49,6 +57,8 @@ pub struct AlertmanagerSink {
     pub timeout: Duration,
     /// Oldest a row may get before it is a dead letter.
     pub max_age: Duration,
+    /// Attempts a refused row gets.
+    pub max_refusals: u32,
 }
 
 /// The outbox sink name of Alertmanager.
@@ -127,17 +137,104 @@ pub fn parse_rfc3339(s: &str) -> Option<i64> {
     Some(((days * 86_400 + hh * 3600 + mm * 60 + ss) * 1000) + ms)
 }
 
-/// Backoff before attempt `attempts + 1`: 0.5 s doubling to at most 5 min, with ±25 %
-/// jitter drawn from `seed`.
+/// The longest pause between two attempts of a row, before jitter: a receiver back after
+/// an outage gets its first notification within about this long, and a receiver that is
+/// down sees one attempt per sink this often.
+pub const BACKOFF_CAP: Duration = Duration::from_secs(5);
+
+/// Backoff before attempt `attempts + 1`: 0.5 s doubling to at most [`BACKOFF_CAP`], with
+/// ±25 % jitter drawn from `seed`.
 pub fn backoff(attempts: i64, seed: u64) -> Duration {
     let base = 500.0 * 2f64.powi(attempts.clamp(0, 20) as i32);
-    let base = base.min(300_000.0);
+    let base = base.min(BACKOFF_CAP.as_millis() as f64);
     let mut x = seed ^ 0x9E37_79B9_7F4A_7C15;
     x ^= x << 13;
     x ^= x >> 7;
     x ^= x << 17;
     let u = (x >> 11) as f64 / (1u64 << 53) as f64;
     Duration::from_millis((base * (0.75 + 0.5 * u)) as u64)
+}
+
+/// Milliseconds of a duration, saturated to what a timestamp can hold.
+pub fn millis(d: Duration) -> i64 {
+    i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
+}
+
+/// `s` with the path, query and user information of every http(s) URL in it replaced by
+/// `…`: webhook URLs often carry a token, and errors are shown to anyone who can read
+/// the API.
+pub fn redact_urls(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut rest = s;
+    loop {
+        let at = [rest.find("http://"), rest.find("https://")]
+            .into_iter()
+            .flatten()
+            .min();
+        let Some(at) = at else {
+            out.push_str(rest);
+            return out;
+        };
+        out.push_str(&rest[..at]);
+        let url = &rest[at..];
+        let end = url
+            .find(|c: char| c.is_whitespace() || matches!(c, ')' | '"' | '\'' | '>' | ','))
+            .unwrap_or(url.len());
+        let (scheme, after) = url[..end].split_once("://").unwrap_or(("http", ""));
+        let authority = after.split(['/', '?', '#']).next().unwrap_or("");
+        let host = authority.rsplit('@').next().unwrap_or("");
+        let tail = after.len() > authority.len() || authority.contains('@');
+        out.push_str(scheme);
+        out.push_str("://");
+        out.push_str(host);
+        if tail {
+            out.push_str("/…");
+        }
+        rest = &url[end..];
+    }
+}
+
+/// A delivery failure as shown in the API and the logs: the error and its causes,
+/// without the URL.
+fn describe(e: reqwest::Error) -> String {
+    let e = e.without_url();
+    let mut text = e.to_string();
+    let mut cause = std::error::Error::source(&e);
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    redact_urls(&text)
+}
+
+/// What became of one attempt.
+#[derive(Debug)]
+enum Outcome {
+    /// 2xx.
+    Delivered,
+    /// 410 Gone: the receiver asks not to be sent anything more.
+    Gone,
+    /// A 4xx that another attempt of the same message would get too.
+    Refused(String),
+    /// No answer, a 5xx, or a 4xx that says "later" (408, 425, 429).
+    Failed(String),
+}
+
+fn outcome(res: Result<reqwest::Response, reqwest::Error>) -> Outcome {
+    match res {
+        Ok(r) => {
+            let status = r.status();
+            match status.as_u16() {
+                200..=299 => Outcome::Delivered,
+                410 => Outcome::Gone,
+                408 | 425 | 429 => Outcome::Failed(format!("HTTP {status}")),
+                400..=499 => Outcome::Refused(format!("HTTP {status}")),
+                _ => Outcome::Failed(format!("HTTP {status}")),
+            }
+        }
+        Err(e) => Outcome::Failed(describe(e)),
+    }
 }
 
 /// Labels of a channel for Alertmanager.
@@ -226,6 +323,20 @@ impl Notifier {
         wake: Arc<tokio::sync::Notify>,
         mut stop: tokio::sync::watch::Receiver<bool>,
     ) {
+        let names: Vec<String> = self
+            .webhooks
+            .iter()
+            .map(|w| w.name.clone())
+            .chain(self.alertmanager.as_ref().map(|_| ALERTMANAGER.to_string()))
+            .collect();
+        for name in names {
+            if let Ok(Some(st)) = self.db().sink(&name)
+                && st.paused_ms.is_some()
+            {
+                let pending = self.db().pending_of(&name).unwrap_or(0);
+                warn!(sink = %name, pending, reason = st.reason.as_deref().unwrap_or(""), "sink paused: nothing is sent to it until it is resumed (POST /api/v1/notifications/{name}/resume or rotorwatch notifications resume {name})");
+            }
+        }
         loop {
             self.round().await;
             tokio::select! {
@@ -251,46 +362,63 @@ impl Notifier {
         if let Some(am) = self.alertmanager.clone() {
             while self.deliver_am(&am).await {}
             let now = now_ms();
-            if now - self.last_resend_ms >= am.resend.as_millis() as i64 {
+            if now.saturating_sub(self.last_resend_ms) >= millis(am.resend) {
                 self.resend_active(&am, now).await;
                 self.last_resend_ms = now;
             }
         }
     }
 
-    /// Takes the row to try now, or marks it dead when too old; `None` when the sink has
-    /// nothing due.
+    /// Takes the row to try now, marking those too old dead on the way; `None` when the
+    /// sink is paused or has nothing due.
     fn due(&self, sink: &str, max_age: Duration) -> Option<OutboxRow> {
-        let row = match self.db().next_outbox(sink) {
-            Ok(Some(r)) => r,
-            Ok(None) => return None,
+        let state = match self.db().sink(sink) {
+            Ok(s) => s,
             Err(e) => {
                 warn!("outbox: {e}");
                 return None;
             }
         };
-        let now = now_ms();
-        if now - row.created_ms > max_age.as_millis() as i64 {
+        if state.as_ref().is_some_and(|s| s.paused_ms.is_some()) {
+            return None;
+        }
+        let resumed = state.and_then(|s| s.resumed_ms).unwrap_or(i64::MIN);
+        loop {
+            let row = match self.db().next_outbox(sink) {
+                Ok(Some(r)) => r,
+                Ok(None) => return None,
+                Err(e) => {
+                    warn!("outbox: {e}");
+                    return None;
+                }
+            };
+            let now = now_ms();
+            let age = now.saturating_sub(row.created_ms.max(resumed));
+            if age <= millis(max_age) {
+                return (row.next_attempt_ms <= now).then_some(row);
+            }
             let why = format!(
                 "gave up after {} attempts over {} s: {}",
                 row.attempts,
                 max_age.as_secs(),
                 row.last_error.as_deref().unwrap_or("no attempt succeeded")
             );
-            warn!(sink, message_id = %row.message_id, "dead letter: {why}");
-            if let Err(e) = self.db().dead(row.id, now, &why) {
-                warn!("outbox: {e}");
-            }
-            (self.count)(sink, "dead_letter");
-            // The next row may be due.
-            return self.due(sink, max_age);
+            self.bury(sink, &row, &why, "dead_letter");
         }
-        (row.next_attempt_ms <= now).then_some(row)
+    }
+
+    /// Makes `row` a dead letter.
+    fn bury(&self, sink: &str, row: &OutboxRow, why: &str, outcome: &str) {
+        warn!(sink, message_id = %row.message_id, "dead letter: {why}");
+        if let Err(e) = self.db().dead(row.id, now_ms(), why) {
+            warn!("outbox: {e}");
+        }
+        (self.count)(sink, outcome);
     }
 
     fn retry_later(&self, sink: &str, row: &OutboxRow, error: &str) {
         let wait = backoff(row.attempts, row.id as u64 ^ now_ms() as u64);
-        let next = now_ms() + wait.as_millis() as i64;
+        let next = now_ms().saturating_add(millis(wait));
         if let Err(e) = self.db().failed(row.id, next, error) {
             warn!("outbox: {e}");
         }
@@ -298,7 +426,52 @@ impl Notifier {
         warn!(sink, message_id = %row.message_id, attempts = row.attempts + 1, retry_in_ms = wait.as_millis() as u64, "delivery failed: {error}");
     }
 
-    /// Tries the sink's next row; true when it was delivered (so the next may go).
+    /// Books the outcome of an attempt of `row`; true when the sink's next row may go
+    /// at once.
+    fn settle(&self, sink: &str, max_refusals: u32, row: &OutboxRow, outcome: Outcome) -> bool {
+        match outcome {
+            Outcome::Delivered => {
+                if let Err(e) = self.db().delivered(row.id, now_ms()) {
+                    warn!("outbox: {e}");
+                }
+                (self.count)(sink, "delivered");
+                true
+            }
+            Outcome::Gone => {
+                warn!(
+                    sink,
+                    "the receiver answered 410 Gone: sink paused, its notifications kept pending until it is resumed (POST /api/v1/notifications/{sink}/resume or rotorwatch notifications resume {sink})"
+                );
+                let db = self.db();
+                if let Err(e) = db.failed(row.id, row.next_attempt_ms, "HTTP 410 Gone") {
+                    warn!("outbox: {e}");
+                }
+                if let Err(e) = db.pause_sink(sink, now_ms(), "the receiver answered HTTP 410 Gone")
+                {
+                    warn!("outbox: {e}");
+                }
+                (self.count)(sink, "gone");
+                false
+            }
+            Outcome::Refused(e) if row.attempts + 1 >= i64::from(max_refusals) => {
+                let why = format!(
+                    "refused by the receiver ({e}) on {} attempt(s)",
+                    row.attempts + 1
+                );
+                if let Err(e) = self.db().failed(row.id, row.next_attempt_ms, &why) {
+                    warn!("outbox: {e}");
+                }
+                self.bury(sink, row, &why, "refused");
+                true
+            }
+            Outcome::Refused(e) | Outcome::Failed(e) => {
+                self.retry_later(sink, row, &e);
+                false
+            }
+        }
+    }
+
+    /// Tries the sink's next row; true when the next may go at once.
     async fn deliver_webhook(&mut self, sink: &WebhookSink) -> bool {
         let Some(row) = self.due(&sink.name, sink.max_age) else {
             return false;
@@ -316,70 +489,28 @@ impl Notifier {
             .body(row.payload.clone())
             .send()
             .await;
-        match res {
-            Ok(r) if r.status().is_success() => {
-                if let Err(e) = self.db().delivered(row.id, now_ms()) {
-                    warn!("outbox: {e}");
-                }
-                (self.count)(&sink.name, "delivered");
-                true
-            }
-            Ok(r) if r.status().as_u16() == 410 => {
-                warn!(sink = %sink.name, "the receiver answered 410 Gone: sink disabled, its pending notifications kept as dead letters");
-                if let Err(e) =
-                    self.db()
-                        .disable_sink(&sink.name, now_ms(), "sink disabled (HTTP 410 Gone)")
-                {
-                    warn!("outbox: {e}");
-                }
-                (self.count)(&sink.name, "gone");
-                false
-            }
-            Ok(r) => {
-                self.retry_later(&sink.name, &row, &format!("HTTP {}", r.status()));
-                false
-            }
-            Err(e) => {
-                self.retry_later(&sink.name, &row, &format!("{e}"));
-                false
-            }
-        }
+        self.settle(&sink.name, sink.max_refusals, &row, outcome(res))
     }
 
-    async fn post_am(&self, am: &AlertmanagerSink, body: &str) -> Result<(), String> {
+    async fn post_am(&self, am: &AlertmanagerSink, body: &str) -> Outcome {
         let url = format!("{}/api/v2/alerts", am.url.trim_end_matches('/'));
-        match self
-            .client
-            .post(&url)
-            .timeout(am.timeout)
-            .header("content-type", "application/json")
-            .body(body.to_string())
-            .send()
-            .await
-        {
-            Ok(r) if r.status().is_success() => Ok(()),
-            Ok(r) => Err(format!("HTTP {}", r.status())),
-            Err(e) => Err(e.to_string()),
-        }
+        outcome(
+            self.client
+                .post(&url)
+                .timeout(am.timeout)
+                .header("content-type", "application/json")
+                .body(body.to_string())
+                .send()
+                .await,
+        )
     }
 
     async fn deliver_am(&mut self, am: &AlertmanagerSink) -> bool {
         let Some(row) = self.due(ALERTMANAGER, am.max_age) else {
             return false;
         };
-        match self.post_am(am, &row.payload).await {
-            Ok(()) => {
-                if let Err(e) = self.db().delivered(row.id, now_ms()) {
-                    warn!("outbox: {e}");
-                }
-                (self.count)(ALERTMANAGER, "delivered");
-                true
-            }
-            Err(e) => {
-                self.retry_later(ALERTMANAGER, &row, &e);
-                false
-            }
-        }
+        let res = self.post_am(am, &row.payload).await;
+        self.settle(ALERTMANAGER, am.max_refusals, &row, res)
     }
 
     async fn resend_active(&mut self, am: &AlertmanagerSink, now: i64) {
@@ -390,7 +521,7 @@ impl Notifier {
                 return;
             }
         };
-        let lease = 4 * am.resend.as_millis() as i64;
+        let lease = millis(am.resend).saturating_mul(4);
         let alerts: Vec<Value> = alarms
             .iter()
             .filter(|a| a.level != "ok")
@@ -403,7 +534,7 @@ impl Notifier {
                     &l,
                     &format!("{} is {} on {}", a.rule, a.level, a.channel),
                     a.since_ms,
-                    now + lease,
+                    now.saturating_add(lease),
                 )
             })
             .collect();
@@ -411,10 +542,10 @@ impl Notifier {
             return;
         }
         match self.post_am(am, &Value::Array(alerts).to_string()).await {
-            Ok(()) => (self.count)(ALERTMANAGER, "resent"),
-            Err(e) => {
+            Outcome::Delivered => (self.count)(ALERTMANAGER, "resent"),
+            other => {
                 (self.count)(ALERTMANAGER, "resend_failed");
-                info!("alertmanager re-send failed (the next one retries): {e}");
+                info!("alertmanager re-send failed (the next one retries): {other:?}");
             }
         }
     }
@@ -453,10 +584,25 @@ mod tests {
     }
 
     #[test]
+    fn urls_lose_their_path_query_and_user_information() {
+        assert_eq!(
+            redact_urls(
+                "error sending request for url (https://user:pw@hooks.example:8443/T0/B1/xyzSECRET?token=abc): refused"
+            ),
+            "error sending request for url (https://hooks.example:8443/…): refused"
+        );
+        assert_eq!(
+            redact_urls("http://h:1 and http://h:2/"),
+            "http://h:1 and http://h:2/…"
+        );
+        assert_eq!(redact_urls("no url here"), "no url here");
+    }
+
+    #[test]
     fn backoff_doubles_within_its_jitter_and_is_capped() {
         for a in 0..12 {
             let d = backoff(a, a as u64 * 31).as_millis() as f64;
-            let base = (500.0 * 2f64.powi(a as i32)).min(300_000.0);
+            let base = (500.0 * 2f64.powi(a as i32)).min(5_000.0);
             assert!(
                 d >= 0.75 * base - 1.0 && d <= 1.25 * base + 1.0,
                 "attempt {a}: {d}"

@@ -12,9 +12,10 @@ use std::path::Path;
 use std::time::Duration;
 
 /// The schema version this build writes.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
-const MIGRATIONS: [&str; 1] = [r#"
+const MIGRATIONS: [&str; 2] = [
+    r#"
 CREATE TABLE alarms (
     id INTEGER PRIMARY KEY,
     channel TEXT NOT NULL,
@@ -71,7 +72,28 @@ CREATE TABLE sinks (
     disabled_ms INTEGER,
     reason TEXT
 );
-"#];
+"#,
+    // A random nonce of this database in every webhook id, so that two daemons, or one
+    // whose database was reset, never send the same id for different notifications; a
+    // sink paused by HTTP 410 keeps its rows pending, and `resumed_ms` restarts their
+    // maximum age; partial indexes keep the scrape-time counts independent of how many
+    // rows were delivered.
+    r#"
+CREATE TABLE meta (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
+INSERT INTO meta (key, value) VALUES ('nonce', lower(hex(randomblob(8))));
+ALTER TABLE sinks ADD COLUMN resumed_ms INTEGER;
+UPDATE outbox SET dead_ms = NULL, last_error = 'kept while the sink was paused (HTTP 410 Gone)'
+    WHERE delivered_ms IS NULL AND dead_ms IS NOT NULL
+    AND last_error = 'sink disabled (HTTP 410 Gone)';
+CREATE INDEX outbox_pending ON outbox (created_ms) WHERE delivered_ms IS NULL AND dead_ms IS NULL;
+CREATE INDEX outbox_dead ON outbox (dead_ms) WHERE dead_ms IS NOT NULL;
+CREATE INDEX outbox_delivered ON outbox (delivered_ms) WHERE delivered_ms IS NOT NULL;
+CREATE INDEX outbox_by_transition ON outbox (transition_id);
+"#,
+];
 
 /// A store failure.
 #[derive(Debug, thiserror::Error)]
@@ -203,6 +225,20 @@ pub struct OutboxRow {
     pub last_error: Option<String>,
 }
 
+/// How much history is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Retention {
+    /// Rows older than this go.
+    pub max_age: Duration,
+    /// At most this many transitions stay, the newest.
+    pub transitions: u64,
+    /// At most this many delivered or dead notifications stay, the newest.
+    pub notifications: u64,
+}
+
+/// Rows one pruning step deletes at most, so that it holds the write lock briefly.
+pub const PRUNE_BATCH: usize = 2000;
+
 /// A filter of the history.
 #[derive(Debug, Clone, Default)]
 pub struct HistoryFilter {
@@ -223,6 +259,20 @@ pub struct HistoryFilter {
 pub struct Store {
     conn: Connection,
     path: String,
+    nonce: String,
+}
+
+/// A sink's delivery state as stored.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SinkState {
+    /// Sink name.
+    pub name: String,
+    /// Paused (by HTTP 410 Gone) since, ms since the epoch; `None` when delivering.
+    pub paused_ms: Option<i64>,
+    /// Why it was paused.
+    pub reason: Option<String>,
+    /// Last resumed, ms since the epoch: the maximum age of its rows counts from here.
+    pub resumed_ms: Option<i64>,
 }
 
 fn outbox_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<OutboxRow> {
@@ -288,8 +338,17 @@ impl Store {
             tx.pragma_update(None, "user_version", i as i64 + 1)
                 .map_err(sql)?;
         }
+        let nonce: String = tx
+            .query_row("SELECT value FROM meta WHERE key = 'nonce'", [], |r| {
+                r.get(0)
+            })
+            .map_err(sql)?;
         tx.commit().map_err(sql)?;
-        Ok(Store { conn, path: p })
+        Ok(Store {
+            conn,
+            path: p,
+            nonce,
+        })
     }
 
     fn err(&self, source: rusqlite::Error) -> StoreError {
@@ -384,26 +443,15 @@ impl Store {
             )
             .map_err(sql)?;
             for (sink, payload) in &t.outbox {
-                let disabled: bool = tx
-                    .query_row(
-                        "SELECT disabled_ms IS NOT NULL FROM sinks WHERE name = ?1",
-                        params![sink],
-                        |r| r.get(0),
-                    )
-                    .optional()
-                    .map_err(sql)?
-                    .unwrap_or(false);
                 tx.execute(
-                    "INSERT INTO outbox (transition_id, sink, message_id, channel, payload, created_ms, next_attempt_ms, dead_ms, last_error) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?6, ?7, ?8)",
+                    "INSERT INTO outbox (transition_id, sink, message_id, channel, payload, created_ms, next_attempt_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?6)",
                     params![
                         id,
                         sink,
-                        format!("msg_{id}_{sink}"),
+                        format!("msg_{id}_{sink}_{}", self.nonce),
                         t.channel,
                         payload.to_string(),
                         t.time_ms,
-                        disabled.then_some(t.time_ms),
-                        disabled.then_some("sink disabled (HTTP 410 Gone)"),
                     ],
                 )
                 .map_err(sql)?;
@@ -580,52 +628,160 @@ impl Store {
         Ok(())
     }
 
-    /// Disables a sink (HTTP 410): its pending rows become dead letters, and new ones
-    /// are born dead.
+    /// One step of retention: deletes at most [`PRUNE_BATCH`] delivered or dead
+    /// notifications and at most as many transitions that are older than the retention
+    /// or beyond its counts. Pending notifications, their transitions and the transition
+    /// each alarm stands at are kept. Returns the rows deleted (less than twice the batch
+    /// when nothing more is due).
     ///
     /// # Errors
     /// A database failure.
-    pub fn disable_sink(
-        &mut self,
-        sink: &str,
-        now_ms: i64,
-        reason: &str,
-    ) -> Result<(), StoreError> {
-        let path = self.path.clone();
-        let sql = |source| StoreError::Sqlite {
-            path: path.clone(),
-            source,
-        };
-        let tx = self.conn.transaction().map_err(sql)?;
-        tx.execute(
-            "INSERT INTO sinks (name, disabled_ms, reason) VALUES (?1, ?2, ?3) ON CONFLICT (name) DO UPDATE SET disabled_ms = ?2, reason = ?3",
-            params![sink, now_ms, reason],
-        )
-        .map_err(sql)?;
-        tx.execute(
-            "UPDATE outbox SET dead_ms = ?2, last_error = ?3 WHERE sink = ?1 AND delivered_ms IS NULL AND dead_ms IS NULL",
-            params![sink, now_ms, reason],
-        )
-        .map_err(sql)?;
-        tx.commit().map_err(sql)?;
+    pub fn prune(&self, now_ms: i64, r: &Retention) -> Result<usize, StoreError> {
+        let cutoff =
+            now_ms.saturating_sub(i64::try_from(r.max_age.as_millis()).unwrap_or(i64::MAX));
+        let offset = |n: u64| i64::try_from(n).unwrap_or(i64::MAX);
+        let done = "delivered_ms IS NOT NULL OR dead_ms IS NOT NULL";
+        let outbox_edge: Option<i64> = self
+            .conn
+            .query_row(
+                &format!("SELECT id FROM outbox WHERE {done} ORDER BY id DESC LIMIT 1 OFFSET ?1"),
+                params![offset(r.notifications)],
+                |row| row.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let a = self
+            .conn
+            .execute(
+                &format!(
+                    "DELETE FROM outbox WHERE id IN (SELECT id FROM outbox WHERE ({done}) AND (created_ms < ?1 OR id <= ?2) ORDER BY id LIMIT ?3)"
+                ),
+                params![cutoff, outbox_edge.unwrap_or(i64::MIN), PRUNE_BATCH as i64],
+            )
+            .map_err(|e| self.err(e))?;
+        let edge: Option<i64> = self
+            .conn
+            .query_row(
+                "SELECT id FROM transitions ORDER BY id DESC LIMIT 1 OFFSET ?1",
+                params![offset(r.transitions)],
+                |row| row.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let b = self
+            .conn
+            .execute(
+                "DELETE FROM transitions WHERE id IN (SELECT t.id FROM transitions t WHERE (t.time_ms < ?1 OR t.id <= ?2) \
+                 AND NOT EXISTS (SELECT 1 FROM outbox o WHERE o.transition_id = t.id) \
+                 AND NOT EXISTS (SELECT 1 FROM alarms a WHERE a.last_transition = t.id) ORDER BY t.id LIMIT ?3)",
+                params![cutoff, edge.unwrap_or(i64::MIN), PRUNE_BATCH as i64],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(a + b)
+    }
+
+    /// Transitions stored.
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn transition_count(&self) -> Result<i64, StoreError> {
+        self.conn
+            .query_row("SELECT COUNT(*) FROM transitions", [], |r| r.get(0))
+            .map_err(|e| self.err(e))
+    }
+
+    /// Bytes on disk of the database and its write-ahead log.
+    pub fn disk_bytes(&self) -> u64 {
+        let len = |p: &str| std::fs::metadata(p).map_or(0, |m| m.len());
+        len(&self.path) + len(&format!("{}-wal", self.path))
+    }
+
+    /// The random nonce of this database (part of every webhook id).
+    pub fn nonce(&self) -> &str {
+        &self.nonce
+    }
+
+    /// Pauses a sink (its receiver answered HTTP 410 Gone): its rows stay pending, new
+    /// ones are queued, and nothing is sent until [`Store::resume_sink`].
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn pause_sink(&self, sink: &str, now_ms: i64, reason: &str) -> Result<(), StoreError> {
+        self.conn
+            .execute(
+                "INSERT INTO sinks (name, disabled_ms, reason) VALUES (?1, ?2, ?3) ON CONFLICT (name) DO UPDATE SET disabled_ms = ?2, reason = ?3",
+                params![sink, now_ms, reason],
+            )
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
-    /// True when `sink` was disabled.
+    /// Resumes a paused sink: its pending rows go out again, oldest first, and their
+    /// maximum age counts from now. Returns whether it was paused.
     ///
     /// # Errors
     /// A database failure.
-    pub fn sink_disabled(&self, sink: &str) -> Result<bool, StoreError> {
-        Ok(self
+    pub fn resume_sink(&self, sink: &str, now_ms: i64) -> Result<bool, StoreError> {
+        let n = self
             .conn
+            .execute(
+                "UPDATE sinks SET disabled_ms = NULL, reason = NULL, resumed_ms = ?2 WHERE name = ?1 AND disabled_ms IS NOT NULL",
+                params![sink, now_ms],
+            )
+            .map_err(|e| self.err(e))?;
+        if n > 0 {
+            self.conn
+                .execute(
+                    "UPDATE outbox SET next_attempt_ms = ?2 WHERE sink = ?1 AND delivered_ms IS NULL AND dead_ms IS NULL",
+                    params![sink, now_ms],
+                )
+                .map_err(|e| self.err(e))?;
+        }
+        Ok(n > 0)
+    }
+
+    /// The stored state of `sink` (a sink never paused has none).
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn sink(&self, sink: &str) -> Result<Option<SinkState>, StoreError> {
+        self.conn
             .query_row(
-                "SELECT disabled_ms IS NOT NULL FROM sinks WHERE name = ?1",
+                "SELECT name, disabled_ms, reason, resumed_ms FROM sinks WHERE name = ?1",
+                params![sink],
+                |r| {
+                    Ok(SinkState {
+                        name: r.get(0)?,
+                        paused_ms: r.get(1)?,
+                        reason: r.get(2)?,
+                        resumed_ms: r.get(3)?,
+                    })
+                },
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
+    /// True when `sink` is paused.
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn sink_paused(&self, sink: &str) -> Result<bool, StoreError> {
+        Ok(self.sink(sink)?.is_some_and(|s| s.paused_ms.is_some()))
+    }
+
+    /// Pending rows of `sink`.
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn pending_of(&self, sink: &str) -> Result<i64, StoreError> {
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) FROM outbox WHERE sink = ?1 AND delivered_ms IS NULL AND dead_ms IS NULL",
                 params![sink],
                 |r| r.get(0),
             )
-            .optional()
-            .map_err(|e| self.err(e))?
-            .unwrap_or(false))
+            .map_err(|e| self.err(e))
     }
 
     /// Outbox rows: the pending ones and the dead letters (newest first, at most `limit`
@@ -715,7 +871,8 @@ mod tests {
                 .unwrap();
             assert_eq!(ids.len(), 3);
             let row = s.next_outbox("hook").unwrap().unwrap();
-            assert_eq!(row.message_id, format!("msg_{}_hook", ids[0]));
+            assert_eq!(row.message_id, format!("msg_{}_hook_{}", ids[0], s.nonce()));
+            assert_eq!(s.nonce().len(), 16);
             s.delivered(row.id, 40).unwrap();
         }
         let mut s = Store::open(&path).unwrap();
@@ -752,15 +909,92 @@ mod tests {
         let acked = s.acknowledge(a[0].id, "ops", 50).unwrap().unwrap();
         assert!(acked.acked);
         assert_eq!(s.acknowledge(999, "ops", 50).unwrap(), None);
-        s.disable_sink("hook", 60, "410").unwrap();
-        assert_eq!(s.outbox_depth().unwrap().0, 0);
+        s.pause_sink("hook", 60, "410").unwrap();
+        assert!(s.sink_paused("hook").unwrap());
         s.commit(&[t("b", "alert", "ok", 70)]).unwrap();
-        let (_, dead, delivered) = s.notifications(10).unwrap();
+        let (pending, dead, delivered) = s.notifications(10).unwrap();
         assert_eq!(
-            (dead.len(), delivered),
-            (3, 1),
-            "a disabled sink's rows are born dead"
+            (pending.len(), dead.len(), delivered),
+            (3, 0, 1),
+            "a paused sink's rows wait"
         );
+        assert!(s.resume_sink("hook", 80).unwrap());
+        assert!(!s.resume_sink("hook", 90).unwrap(), "resumed once");
+        let st = s.sink("hook").unwrap().unwrap();
+        assert_eq!((st.paused_ms, st.resumed_ms), (None, Some(80)));
+    }
+
+    #[test]
+    fn retention_deletes_old_and_surplus_rows_but_never_pending_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        let batch: Vec<NewTransition> = (0..50).map(|i| t("a", "ok", "alert", 1_000 + i)).collect();
+        s.commit(&batch).unwrap();
+        // Deliver all but the last five.
+        for _ in 0..45 {
+            let row = s.next_outbox("hook").unwrap().unwrap();
+            s.delivered(row.id, 2_000).unwrap();
+        }
+        let keep = Retention {
+            max_age: Duration::from_secs(3600),
+            transitions: 10,
+            notifications: 10,
+        };
+        while s.prune(5_000, &keep).unwrap() > 0 {}
+        // The five pending stay, the newest ten delivered stay, and the transitions of
+        // those fifteen (beyond the count of ten, as notifications still name them).
+        assert_eq!(s.outbox_depth().unwrap().0, 5);
+        let (_, _, delivered) = s.notifications(100).unwrap();
+        assert_eq!(delivered, 10);
+        assert_eq!(s.transition_count().unwrap(), 15);
+        // An age limit takes every delivered row and every transition not pending.
+        let old = Retention {
+            max_age: Duration::from_millis(1),
+            ..keep
+        };
+        while s.prune(1_000_000, &old).unwrap() > 0 {}
+        assert_eq!(s.notifications(100).unwrap().2, 0);
+        assert_eq!(
+            s.transition_count().unwrap(),
+            5,
+            "the pending ones' transitions"
+        );
+        assert_eq!(s.outbox_depth().unwrap().0, 5);
+    }
+
+    #[test]
+    fn two_databases_never_share_a_webhook_id() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut ids = Vec::new();
+        for name in ["one.sqlite", "two.sqlite"] {
+            let mut s = Store::open(&dir.path().join(name)).unwrap();
+            s.commit(&[t("a", "ok", "alert", 10)]).unwrap();
+            ids.push(s.next_outbox("hook").unwrap().unwrap().message_id);
+        }
+        assert_ne!(ids[0], ids[1]);
+        let s = Store::open(&dir.path().join("one.sqlite")).unwrap();
+        assert_eq!(s.next_outbox("hook").unwrap().unwrap().message_id, ids[0]);
+    }
+
+    #[test]
+    fn a_version_one_database_is_migrated_and_its_ids_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v1.sqlite");
+        let c = Connection::open(&path).unwrap();
+        c.execute_batch(MIGRATIONS[0]).unwrap();
+        c.execute_batch(
+            "INSERT INTO alarms (id, channel, rule, level, since_ms) VALUES (1, 'a', 'r', 'alert', 1);
+             INSERT INTO transitions (id, alarm_id, time_ms, channel, rule, from_level, to_level, message, evidence) VALUES (1, 1, 1, 'a', 'r', 'ok', 'alert', 'm', '{}');
+             INSERT INTO outbox (transition_id, sink, message_id, channel, payload, created_ms, next_attempt_ms, dead_ms, last_error) VALUES (1, 'hook', 'msg_1_hook', 'a', '{}', 1, 1, 2, 'sink disabled (HTTP 410 Gone)');
+             INSERT INTO sinks (name, disabled_ms, reason) VALUES ('hook', 2, 'gone');",
+        )
+        .unwrap();
+        c.pragma_update(None, "user_version", 1).unwrap();
+        drop(c);
+        let s = Store::open(&path).unwrap();
+        let row = s.next_outbox("hook").unwrap().unwrap();
+        assert_eq!(row.message_id, "msg_1_hook", "a queued id is kept");
+        assert!(s.sink_paused("hook").unwrap(), "still paused, rows back");
     }
 
     #[test]

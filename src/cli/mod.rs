@@ -3,6 +3,7 @@
 //! whole error chain and picks the exit code (0 ok, 1 failure, 2 usage or invalid input).
 
 pub mod analyze;
+pub mod notifications;
 pub mod plot;
 pub mod publish;
 pub mod serve;
@@ -38,6 +39,8 @@ pub enum Command {
     CheckConfig(serve::CheckConfigArgs),
     /// Build, list and show the fault-signature library that the rotor model generates.
     Signatures(signatures::SignaturesArgs),
+    /// Show the notification sinks, and resume one that HTTP 410 Gone paused.
+    Notifications(notifications::NotificationsArgs),
 }
 
 /// An error that carries its own exit code (2 for bad input, 1 otherwise).
@@ -59,6 +62,7 @@ pub fn main() -> ExitCode {
         Command::Serve(args) => serve::run(args),
         Command::CheckConfig(args) => serve::check(args),
         Command::Signatures(args) => signatures::run(args),
+        Command::Notifications(args) => notifications::run(args),
     };
     match result {
         Ok(code) => code,

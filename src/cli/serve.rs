@@ -4,7 +4,7 @@ use super::UsageError;
 use crate::bearing::Catalogue;
 use crate::config::{ConfigError, ServeConfig};
 use crate::runtime::{self, LogFormat, ServeOptions, demo::DemoOptions};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -80,14 +80,25 @@ fn usage(message: impl Into<String>) -> anyhow::Error {
     .into()
 }
 
-/// Reads and validates a config file; a bad file is a [`UsageError`] listing every
-/// problem.
+/// Reads and validates a config file; a file that is missing, unreadable, not UTF-8 or
+/// not a valid configuration is a [`UsageError`] (exit 2: a restart cannot mend it).
 ///
 /// # Errors
-/// The file cannot be read (1) or is not a valid configuration (2).
+/// As above, naming the file and what is wrong.
 pub fn load_config(path: &Path) -> Result<ServeConfig> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read the config file {}", path.display()))?;
+    let bytes = std::fs::read(path).map_err(|e| {
+        usage(format!(
+            "cannot read the config file {}: {e}",
+            path.display()
+        ))
+    })?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        usage(format!(
+            "the config file {} is not UTF-8 text (invalid byte at offset {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        ))
+    })?;
     ServeConfig::from_toml(&text, &Catalogue::builtin()).map_err(|e| match e {
         ConfigError::Parse(m) => usage(format!("{}: {m}", path.display())),
         ConfigError::Invalid(_) => usage(format!("{}: {e}", path.display())),
@@ -100,6 +111,15 @@ pub fn load_config(path: &Path) -> Result<ServeConfig> {
 /// As [`load_config`].
 pub fn check(a: &CheckConfigArgs) -> Result<ExitCode> {
     let cfg = load_config(&a.file)?;
+    // A variable this shell does not see may be set for the service; a short one is wrong
+    // anywhere.
+    if let Err(p) = cfg.resolve_tokens(&|k| std::env::var(k).ok(), false) {
+        return Err(usage(format!(
+            "{}: {}",
+            a.file.display(),
+            ConfigError::Invalid(p)
+        )));
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&cfg)?);
     } else {
@@ -154,7 +174,20 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
     if let Some(d) = &a.data_dir {
         config.data_dir = d.clone();
     }
-    let problems = config.validate(&Catalogue::builtin());
+    let mut problems = config.validate(&Catalogue::builtin());
+    if let Err(p) = config.resolve_tokens(&|k| std::env::var(k).ok(), true) {
+        problems.extend(p);
+    }
+    for (i, w) in config.alarms.webhooks.iter().enumerate() {
+        if let (None, Some(var)) = (&w.secret, &w.secret_env)
+            && std::env::var_os(var).is_none()
+        {
+            problems.push(crate::config::Problem {
+                path: format!("alarms.webhooks[{i}].secret_env"),
+                message: format!("the environment variable {var} is not set"),
+            });
+        }
+    }
     if !problems.is_empty() {
         return Err(usage(ConfigError::Invalid(problems).to_string()));
     }

@@ -83,6 +83,49 @@ pub struct AlarmsConfig {
     /// Bearer tokens of the mutating endpoints.
     #[serde(default)]
     pub tokens: Vec<TokenConfig>,
+    /// Transitions, and notifications no longer pending, older than this are deleted,
+    /// days (default 400).
+    #[serde(default = "default_retain_days")]
+    pub retain_days: u64,
+    /// At most this many transitions are kept, the newest (default 1000000).
+    #[serde(default = "default_retain_rows")]
+    pub retain_transitions: u64,
+    /// At most this many delivered or dead notifications are kept, the newest (default
+    /// 1000000); pending ones are never deleted.
+    #[serde(default = "default_retain_rows")]
+    pub retain_notifications: u64,
+}
+
+fn default_retain_days() -> u64 {
+    400
+}
+fn default_retain_rows() -> u64 {
+    1_000_000
+}
+
+/// Bounds of the durations, rates and sizes of a configuration: beyond them a value is a
+/// typing error, and keeping to them keeps every sum with a timestamp far from overflow.
+pub mod bounds {
+    /// Longest per-attempt timeout of a sink, ms (10 min).
+    pub const MAX_TIMEOUT_MS: u64 = 600_000;
+    /// Longest a notification is retried, s (366 days).
+    pub const MAX_AGE_S: u64 = 366 * 86_400;
+    /// Longest Alertmanager re-send interval, s (1 day).
+    pub const MAX_RESEND_S: u64 = 86_400;
+    /// Most attempts of a refused notification.
+    pub const MAX_REFUSALS: u32 = 100;
+    /// Longest stale-stream delay, ms (1 day).
+    pub const MAX_STALE_MS: u64 = 86_400_000;
+    /// Highest sample rate, Hz (10 MHz, beyond any vibration acquisition).
+    pub const MAX_SAMPLE_RATE_HZ: f64 = 1.0e7;
+    /// Most samples per channel in one frame.
+    pub const MAX_FRAME_SAMPLES: u32 = 1 << 20;
+    /// Longest retention, days (100 years).
+    pub const MAX_RETAIN_DAYS: u64 = 36_500;
+    /// Most rows kept of transitions or of notifications.
+    pub const MAX_RETAIN_ROWS: u64 = 1_000_000_000;
+    /// Most kurtogram reuse.
+    pub const MAX_KURTOGRAM_EVERY: u32 = 10_000;
 }
 
 fn default_database() -> PathBuf {
@@ -97,6 +140,9 @@ impl Default for AlarmsConfig {
             webhooks: Vec::new(),
             alertmanager: None,
             tokens: Vec::new(),
+            retain_days: default_retain_days(),
+            retain_transitions: default_retain_rows(),
+            retain_notifications: default_retain_rows(),
         }
     }
 }
@@ -132,6 +178,10 @@ pub struct WebhookConfig {
     /// Retry for this long before a notification is a dead letter, s (default 86400).
     #[serde(default = "default_max_age_s")]
     pub max_age_s: u64,
+    /// Attempts of a notification the receiver refuses (a 4xx other than 408, 410, 425
+    /// and 429) before it is a dead letter (default 3).
+    #[serde(default = "default_max_refusals")]
+    pub max_refusals: u32,
 }
 
 /// The Alertmanager sink.
@@ -149,6 +199,14 @@ pub struct AlertmanagerConfig {
     /// Retry a transition for this long, s (default 86400).
     #[serde(default = "default_max_age_s")]
     pub max_age_s: u64,
+    /// Attempts of a transition Alertmanager refuses (a 4xx) before it is a dead letter
+    /// (default 3).
+    #[serde(default = "default_max_refusals")]
+    pub max_refusals: u32,
+}
+
+fn default_max_refusals() -> u32 {
+    3
 }
 
 fn default_timeout_ms() -> u64 {
@@ -531,10 +589,14 @@ impl ServeConfig {
                 format!("{h} samples; must be from 1 to the window ({})", a.window),
             );
         }
-        if a.kurtogram_every == 0 {
+        if !(1..=bounds::MAX_KURTOGRAM_EVERY).contains(&a.kurtogram_every) {
             bad(
                 "analysis.kurtogram_every".into(),
-                "must be at least 1".into(),
+                format!(
+                    "{}; must be 1 to {}",
+                    a.kurtogram_every,
+                    bounds::MAX_KURTOGRAM_EVERY
+                ),
             );
         }
         if !(a.slip > 0.0 && a.slip <= 0.2) {
@@ -587,19 +649,34 @@ impl ServeConfig {
                 bad(p("channels"), format!("{}; must be 1 to 4096", s.channels));
             }
             if let Some(r) = s.sample_rate_hz
-                && !(r.is_finite() && r > 0.0)
+                && !(r.is_finite() && r > 0.0 && r <= bounds::MAX_SAMPLE_RATE_HZ)
             {
                 bad(
                     p("sample_rate_hz"),
-                    format!("{r}; must be a positive rate in Hz"),
+                    format!(
+                        "{r}; must be a positive rate in Hz, at most {:e}",
+                        bounds::MAX_SAMPLE_RATE_HZ
+                    ),
                 );
             }
-            if s.max_frame_samples == 0 {
-                bad(p("max_frame_samples"), "must be at least 1".into());
+            if !(1..=bounds::MAX_FRAME_SAMPLES).contains(&s.max_frame_samples) {
+                bad(
+                    p("max_frame_samples"),
+                    format!(
+                        "{}; must be 1 to {}",
+                        s.max_frame_samples,
+                        bounds::MAX_FRAME_SAMPLES
+                    ),
+                );
             }
-            if s.stale_after_ms == 0 {
-                bad(p("stale_after_ms"), "must be at least 1 ms".into());
-            }
+            in_range(
+                &mut bad,
+                p("stale_after_ms"),
+                s.stale_after_ms,
+                1,
+                bounds::MAX_STALE_MS,
+                "ms",
+            );
             if !self.channels.iter().any(|c| c.stream == s.name) {
                 bad(p("name"), format!("no channel reads stream {:?}", s.name));
             }
@@ -777,12 +854,30 @@ impl ServeConfig {
                     "give exactly one of secret and secret_env".into(),
                 );
             }
-            if w.timeout_ms == 0 || w.max_age_s == 0 {
-                bad(
-                    p("timeout_ms"),
-                    "timeout_ms and max_age_s must be positive".into(),
-                );
-            }
+            in_range(
+                &mut bad,
+                p("timeout_ms"),
+                w.timeout_ms,
+                1,
+                bounds::MAX_TIMEOUT_MS,
+                "ms",
+            );
+            in_range(
+                &mut bad,
+                p("max_age_s"),
+                w.max_age_s,
+                1,
+                bounds::MAX_AGE_S,
+                "s",
+            );
+            in_range(
+                &mut bad,
+                p("max_refusals"),
+                u64::from(w.max_refusals),
+                1,
+                u64::from(bounds::MAX_REFUSALS),
+                "attempts",
+            );
         }
         if let Some(am) = &al.alertmanager {
             if !url_ok(&am.url) {
@@ -791,13 +886,64 @@ impl ServeConfig {
                     format!("{:?}; must be an http:// or https:// URL", am.url),
                 );
             }
-            if am.resend_s == 0 || am.timeout_ms == 0 || am.max_age_s == 0 {
-                bad(
-                    "alarms.alertmanager.resend_s".into(),
-                    "resend_s, timeout_ms and max_age_s must be positive".into(),
-                );
-            }
+            let p = |k: &str| format!("alarms.alertmanager.{k}");
+            in_range(
+                &mut bad,
+                p("resend_s"),
+                am.resend_s,
+                1,
+                bounds::MAX_RESEND_S,
+                "s",
+            );
+            in_range(
+                &mut bad,
+                p("timeout_ms"),
+                am.timeout_ms,
+                1,
+                bounds::MAX_TIMEOUT_MS,
+                "ms",
+            );
+            in_range(
+                &mut bad,
+                p("max_age_s"),
+                am.max_age_s,
+                1,
+                bounds::MAX_AGE_S,
+                "s",
+            );
+            in_range(
+                &mut bad,
+                p("max_refusals"),
+                u64::from(am.max_refusals),
+                1,
+                u64::from(bounds::MAX_REFUSALS),
+                "attempts",
+            );
         }
+        in_range(
+            &mut bad,
+            "alarms.retain_days".into(),
+            al.retain_days,
+            1,
+            bounds::MAX_RETAIN_DAYS,
+            "days",
+        );
+        in_range(
+            &mut bad,
+            "alarms.retain_transitions".into(),
+            al.retain_transitions,
+            1,
+            bounds::MAX_RETAIN_ROWS,
+            "rows",
+        );
+        in_range(
+            &mut bad,
+            "alarms.retain_notifications".into(),
+            al.retain_notifications,
+            1,
+            bounds::MAX_RETAIN_ROWS,
+            "rows",
+        );
         for (i, t) in al.tokens.iter().enumerate() {
             let p = |k: &str| format!("alarms.tokens[{i}].{k}");
             if t.name.is_empty() {
@@ -807,11 +953,11 @@ impl ServeConfig {
                 bad(p("token"), "give exactly one of token and token_env".into());
             }
             if let Some(tok) = &t.token
-                && tok.len() < 16
+                && tok.chars().count() < MIN_TOKEN_LEN
             {
                 bad(
                     p("token"),
-                    "shorter than 16 characters: too easy to guess".into(),
+                    format!("shorter than {MIN_TOKEN_LEN} characters: too easy to guess"),
                 );
             }
             for r in &t.rights {
@@ -821,6 +967,98 @@ impl ServeConfig {
             }
         }
         out
+    }
+}
+
+/// An API token ready to use: (who, token, rights).
+pub type ResolvedToken = (String, String, Vec<String>);
+
+/// The shortest token accepted, from any source.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// The environment variable of a token with every right.
+pub const API_TOKEN_ENV: &str = "ROTORWATCH_API_TOKEN";
+
+impl ServeConfig {
+    /// The API tokens with those named by environment variables read through `env`
+    /// (and [`API_TOKEN_ENV`]'s), each held to [`MIN_TOKEN_LEN`]. With `require_set`, a
+    /// variable that is not set is a problem too (the daemon needs it; a check run in
+    /// another environment may not see it).
+    ///
+    /// # Errors
+    /// Every token that is missing or too short, with its key path.
+    pub fn resolve_tokens(
+        &self,
+        env: &dyn Fn(&str) -> Option<String>,
+        require_set: bool,
+    ) -> Result<Vec<ResolvedToken>, Vec<Problem>> {
+        let mut out = Vec::new();
+        let mut problems = Vec::new();
+        let short = |path: String, source: &str| Problem {
+            path,
+            message: format!(
+                "{source} is shorter than {MIN_TOKEN_LEN} characters: too easy to guess"
+            ),
+        };
+        for (i, t) in self.alarms.tokens.iter().enumerate() {
+            let token = match (&t.token, &t.token_env) {
+                (Some(v), _) => v.clone(),
+                (None, Some(var)) => match env(var) {
+                    Some(v) => v,
+                    None => {
+                        if require_set {
+                            problems.push(Problem {
+                                path: format!("alarms.tokens[{i}].token_env"),
+                                message: format!("the environment variable {var} is not set"),
+                            });
+                        }
+                        continue;
+                    }
+                },
+                (None, None) => continue,
+            };
+            if token.chars().count() < MIN_TOKEN_LEN {
+                let source = match &t.token_env {
+                    Some(var) if t.token.is_none() => format!("the token in {var}"),
+                    _ => "the token".into(),
+                };
+                problems.push(short(format!("alarms.tokens[{i}].token"), &source));
+                continue;
+            }
+            out.push((t.name.clone(), token, t.rights.clone()));
+        }
+        if let Some(t) = env(API_TOKEN_ENV).filter(|t| !t.is_empty()) {
+            if t.chars().count() < MIN_TOKEN_LEN {
+                problems.push(short(
+                    API_TOKEN_ENV.into(),
+                    &format!("the token in {API_TOKEN_ENV}"),
+                ));
+            } else {
+                out.push((
+                    API_TOKEN_ENV.into(),
+                    t,
+                    vec!["ack".into(), "baseline".into()],
+                ));
+            }
+        }
+        if problems.is_empty() {
+            Ok(out)
+        } else {
+            Err(problems)
+        }
+    }
+}
+
+fn in_range(
+    bad: &mut impl FnMut(String, String),
+    path: String,
+    v: u64,
+    lo: u64,
+    hi: u64,
+    unit: &str,
+) {
+    if !(lo..=hi).contains(&v) {
+        bad(path, format!("{v} {unit}; must be {lo} to {hi} {unit}"));
     }
 }
 

@@ -6,7 +6,7 @@
 //! `no_data` for a channel that has no analysed window yet.
 
 use crate::alarms::engine::{AlarmShared, Request};
-use crate::alarms::notify::{now_ms, parse_rfc3339};
+use crate::alarms::notify::{now_ms, parse_rfc3339, redact_urls};
 use crate::alarms::rules::Level;
 use crate::alarms::store::{HistoryFilter, Store};
 use crate::bearing::Family;
@@ -55,6 +55,8 @@ pub struct AlarmApi {
     pub store: std::sync::Mutex<Store>,
     /// Bearer tokens: (who, token, rights).
     pub tokens: Vec<(String, String, Vec<String>)>,
+    /// The configured notification sinks (webhook names, and `alertmanager`).
+    pub sinks: Vec<String>,
 }
 
 impl std::fmt::Debug for AlarmApi {
@@ -124,6 +126,7 @@ pub fn router(state: Shared) -> Router {
         .route("/api/v1/alarms/{id}/ack", post(ack))
         .route("/api/v1/channels/{id}/baseline/reset", post(baseline_reset))
         .route("/api/v1/notifications", get(notifications))
+        .route("/api/v1/notifications/{sink}/resume", post(resume_sink))
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .fallback(not_found)
         .with_state(state)
@@ -178,12 +181,17 @@ async fn readyz(State(s): State<Shared>) -> Response {
 
 async fn metrics(State(s): State<Shared>) -> Response {
     s.metrics.refresh(&s.monitor);
-    let depth = s
-        .alarms
-        .store
-        .lock()
-        .map_err(|_| ())
-        .and_then(|st| st.outbox_depth().map_err(|_| ()));
+    let depth = s.alarms.store.lock().map_err(|_| ()).and_then(|st| {
+        let paused: Vec<(&str, bool)> = s
+            .alarms
+            .sinks
+            .iter()
+            .map(|n| (n.as_str(), st.sink_paused(n).unwrap_or(false)))
+            .collect();
+        s.metrics.set_sinks_paused(&paused);
+        s.metrics.set_database_bytes(st.disk_bytes());
+        st.outbox_depth().map_err(|_| ())
+    });
     if let Ok((pending, dead, oldest)) = depth {
         let age = oldest.map_or(0.0, |t| (now_ms() - t).max(0) as f64 / 1e3);
         s.metrics.set_outbox(
@@ -656,14 +664,77 @@ async fn baseline_reset(
     }
 }
 
+/// Each configured sink's state: paused or delivering, and its pending rows.
+fn sink_states(s: &AppState, st: &Store) -> Result<Vec<Value>, crate::alarms::store::StoreError> {
+    let mut out = Vec::with_capacity(s.alarms.sinks.len());
+    for name in &s.alarms.sinks {
+        let state = st.sink(name)?;
+        let paused = state.as_ref().and_then(|x| x.paused_ms);
+        out.push(json!({
+            "name": name,
+            "state": if paused.is_some() { "paused" } else { "delivering" },
+            "paused_since_ms": paused,
+            "reason": state.as_ref().and_then(|x| x.reason.clone()),
+            "resumed_ms": state.as_ref().and_then(|x| x.resumed_ms),
+            "pending": st.pending_of(name)?,
+        }));
+    }
+    Ok(out)
+}
+
 async fn notifications(State(s): State<Shared>) -> Result<Json<Value>, ApiError> {
     let st = s.alarms.store.lock().unwrap_or_else(|p| p.into_inner());
-    let (pending, dead, delivered) = st
-        .notifications(100)
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))?;
+    let store_err = |e: crate::alarms::store::StoreError| {
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string())
+    };
+    let (mut pending, mut dead, delivered) = st.notifications(100).map_err(store_err)?;
+    for r in pending.iter_mut().chain(dead.iter_mut()) {
+        r.last_error = r.last_error.as_deref().map(redact_urls);
+    }
+    let sinks = sink_states(&s, &st).map_err(store_err)?;
     Ok(Json(json!({
+        "sinks": sinks,
         "pending": pending,
         "dead_letters": dead,
         "delivered": delivered,
     })))
+}
+
+async fn resume_sink(
+    State(s): State<Shared>,
+    Path(sink): Path<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let who = match authorize(&s, &headers, "ack") {
+        Ok(w) => w,
+        Err(r) => return r,
+    };
+    let run = || -> Result<Json<Value>, ApiError> {
+        if !s.alarms.sinks.contains(&sink) {
+            return Err(ApiError::new(
+                StatusCode::NOT_FOUND,
+                "unknown_sink",
+                format!("no sink {sink:?}; GET /api/v1/notifications lists them"),
+            ));
+        }
+        json_body(body)?;
+        let st = s.alarms.store.lock().unwrap_or_else(|p| p.into_inner());
+        let store_err = |e: crate::alarms::store::StoreError| {
+            ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string())
+        };
+        let resumed = st.resume_sink(&sink, now_ms()).map_err(store_err)?;
+        if resumed {
+            tracing::info!(sink = %sink, who, "sink resumed");
+        }
+        let state = sink_states(&s, &st)
+            .map_err(store_err)?
+            .into_iter()
+            .find(|v| v["name"] == sink.as_str());
+        Ok(Json(json!({ "resumed": resumed, "sink": state })))
+    };
+    match run() {
+        Ok(j) => j.into_response(),
+        Err(e) => e.into_response(),
+    }
 }

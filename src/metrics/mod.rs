@@ -79,6 +79,9 @@ pub struct Metrics {
     outbox_pending: prometheus::IntGauge,
     outbox_dead: prometheus::IntGauge,
     outbox_oldest: prometheus::Gauge,
+    sink_paused: IntGaugeVec,
+    sinks_paused: prometheus::IntGauge,
+    database_bytes: prometheus::IntGauge,
     alarm_dropped: IntCounter,
     /// Each channel's series of the per-report metrics, looked up once: a report then
     /// sets them without hashing its labels two dozen times.
@@ -339,7 +342,7 @@ impl Metrics {
             deliveries: counter(
                 &r,
                 "rotorwatch_notification_deliveries_total",
-                "Notification attempts by sink and outcome (delivered, retry, dead_letter, gone, resent, resend_failed).",
+                "Notification attempts by sink and outcome (delivered, retry, refused, dead_letter, gone, resent, resend_failed).",
                 &["sink", "outcome"],
             ),
             outbox_pending: {
@@ -366,6 +369,32 @@ impl Metrics {
                 let g = prometheus::Gauge::new(
                     "rotorwatch_outbox_oldest_undelivered_age_seconds",
                     "Age of the oldest undelivered notification (0 when none).",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            sink_paused: int_gauge(
+                &r,
+                "rotorwatch_notification_sink_paused",
+                "1 while a sink is paused (its receiver answered 410 Gone) and nothing is sent to it until it is resumed.",
+                &["sink"],
+            ),
+            sinks_paused: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_notification_sinks_paused",
+                    "Sinks paused (their receiver answered 410 Gone); present with no sink configured, for alerting.",
+                )
+                .expect("a valid metric definition");
+                r.register(Box::new(g.clone()))
+                    .expect("a unique metric name");
+                g
+            },
+            database_bytes: {
+                let g = prometheus::IntGauge::new(
+                    "rotorwatch_alarm_database_bytes",
+                    "Size of the alarm database on disk, with its write-ahead log.",
                 )
                 .expect("a valid metric definition");
                 r.register(Box::new(g.clone()))
@@ -503,6 +532,23 @@ impl Metrics {
         self.outbox_dead.set(dead);
         self.outbox_oldest.set(oldest_age_s);
         sync(&self.alarm_dropped, dropped);
+    }
+
+    /// Which sinks are paused, read at scrape time: (sink, paused).
+    pub fn set_sinks_paused(&self, sinks: &[(&str, bool)]) {
+        for (sink, paused) in sinks {
+            self.sink_paused
+                .with_label_values(&[sink])
+                .set(i64::from(*paused));
+        }
+        self.sinks_paused
+            .set(sinks.iter().filter(|(_, p)| *p).count() as i64);
+    }
+
+    /// The alarm database's size, read at scrape time.
+    pub fn set_database_bytes(&self, bytes: u64) {
+        self.database_bytes
+            .set(i64::try_from(bytes).unwrap_or(i64::MAX));
     }
 
     /// The registry in the Prometheus text format.

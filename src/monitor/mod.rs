@@ -225,16 +225,29 @@ pub fn library_path(cfg: &ServeConfig) -> std::path::PathBuf {
 /// The signature library of `cfg` ([`library_path`]), checked against its
 /// `[signatures]` table, or the reason it cannot be used (the verdict then stands on the
 /// evidence alone).
+///
+/// The reason names files relative to `<data_dir>`, and the model by its key: it is shown
+/// in every channel report, which anyone who can reach the API reads.
 pub fn load_library(cfg: &ServeConfig) -> Result<Library, String> {
     let path = library_path(cfg);
-    let lib = Library::load(&path).map_err(|e| e.to_string())?;
+    let dir = cfg.data_dir.display().to_string();
+    let hide = |e: String| {
+        if dir.is_empty() {
+            e
+        } else {
+            e.replace(&dir, "<data_dir>")
+        }
+    };
+    let lib = Library::load(&path).map_err(|e| hide(e.to_string()))?;
     let model = match &cfg.signatures.model {
         None => crate::sim::params::PAPER_RIG.to_string(),
         Some(m) => std::fs::read_to_string(m)
-            .map_err(|e| format!("reading signatures.model {}: {e}", m.display()))?,
+            .map_err(|e| format!("reading the file of signatures.model: {e}"))?,
     };
     lib.check_parameters(&cfg.signatures, &model).map_err(|e| {
-        format!("{e}; rebuild it with `rotorwatch signatures build --config <this config>`")
+        hide(format!(
+            "{e}; rebuild it with `rotorwatch signatures build --config <this config>`"
+        ))
     })?;
     Ok(lib)
 }

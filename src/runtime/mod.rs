@@ -10,8 +10,8 @@
 pub mod demo;
 
 use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
-use crate::alarms::notify::{AlertmanagerSink, Notifier, WebhookSink, secret_key};
-use crate::alarms::store::Store;
+use crate::alarms::notify::{ALERTMANAGER, AlertmanagerSink, Notifier, WebhookSink, secret_key};
+use crate::alarms::store::{Retention, Store};
 use crate::bearing::Catalogue;
 use crate::config::ServeConfig;
 use crate::http::AlarmApi;
@@ -207,24 +207,9 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             format!("{what} names the environment variable {name}, which is not set")
         })
     };
-    let mut tokens = Vec::new();
-    for t in &cfg.alarms.tokens {
-        let token = match (&t.token, &t.token_env) {
-            (Some(v), _) => v.clone(),
-            (None, Some(var)) => env(var, &format!("token {:?}", t.name))?,
-            (None, None) => continue,
-        };
-        tokens.push((t.name.clone(), token, t.rights.clone()));
-    }
-    if let Ok(t) = std::env::var("ROTORWATCH_API_TOKEN")
-        && !t.is_empty()
-    {
-        tokens.push((
-            "ROTORWATCH_API_TOKEN".into(),
-            t,
-            vec!["ack".into(), "baseline".into()],
-        ));
-    }
+    let tokens = cfg
+        .resolve_tokens(&|k| std::env::var(k).ok(), true)
+        .map_err(|p| anyhow::anyhow!(crate::config::ConfigError::Invalid(p).to_string()))?;
     let mut webhooks = Vec::new();
     for w in &cfg.alarms.webhooks {
         let secret = match (&w.secret, &w.secret_env) {
@@ -238,6 +223,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             key: secret_key(&secret),
             timeout: Duration::from_millis(w.timeout_ms),
             max_age: Duration::from_secs(w.max_age_s),
+            max_refusals: w.max_refusals,
         });
     }
     let alertmanager = cfg.alarms.alertmanager.as_ref().map(|a| AlertmanagerSink {
@@ -245,6 +231,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
         resend: Duration::from_secs(a.resend_s),
         timeout: Duration::from_millis(a.timeout_ms),
         max_age: Duration::from_secs(a.max_age_s),
+        max_refusals: a.max_refusals,
     });
     let db = if cfg.alarms.database.is_absolute() {
         cfg.alarms.database.clone()
@@ -289,8 +276,13 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             monitor.streams.iter().map(|s| s.stats.clone()).collect(),
             Outlets {
                 sinks: webhooks.iter().map(|w| w.name.clone()).collect(),
-                alertmanager_lease: alertmanager.as_ref().map(|a| 4 * a.resend),
+                alertmanager_lease: alertmanager.as_ref().map(|a| a.resend.saturating_mul(4)),
                 wake: wake.clone(),
+                retention: Retention {
+                    max_age: Duration::from_secs(cfg.alarms.retain_days.saturating_mul(86_400)),
+                    transitions: cfg.alarms.retain_transitions,
+                    notifications: cfg.alarms.retain_notifications,
+                },
             },
             Arc::new(move |v, t| m.on_alarm(v, t)),
         )
@@ -315,6 +307,11 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     {
         warn!("the demo's signature library is not being built: {e}");
     }
+    let sink_names: Vec<String> = webhooks
+        .iter()
+        .map(|w| w.name.clone())
+        .chain(alertmanager.as_ref().map(|_| ALERTMANAGER.to_string()))
+        .collect();
     let notifier = {
         let m = metrics.clone();
         Notifier::new(
@@ -341,6 +338,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             shared: engine.shared.clone(),
             store: std::sync::Mutex::new(api_store),
             tokens,
+            sinks: sink_names,
         },
     });
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);

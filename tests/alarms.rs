@@ -259,11 +259,18 @@ fn pending(port: u16) -> usize {
         .map_or(usize::MAX, |a| a.len())
 }
 
+/// Every committed transition, newest first, page by page.
 fn transitions(port: u16) -> Vec<Value> {
-    get_json(port, "/api/v1/alarms/history?limit=10000").1["transitions"]
-        .as_array()
-        .unwrap()
-        .clone()
+    let mut out = Vec::new();
+    let mut path = "/api/v1/alarms/history?limit=1000".to_string();
+    loop {
+        let page = get_json(port, &path).1;
+        out.extend(page["transitions"].as_array().unwrap().iter().cloned());
+        match page["next_before"].as_i64() {
+            Some(id) => path = format!("/api/v1/alarms/history?limit=1000&before={id}"),
+            None => return out,
+        }
+    }
 }
 
 /// Every notification arrived once, signed, in order per channel, and matches the

@@ -23,6 +23,18 @@ data:
     # Prometheus on another host must reach /metrics: listen beyond loopback, and let the
     # host's firewall admit only the monitoring network. No endpoint here changes state.
     bind = "0.0.0.0:8080"
+    # The HTTP limits (these are the defaults): connections served at once, the time a
+    # client has to send a request's headers (an idle connection is closed after it too),
+    # and the time a request may take.
+    # max_connections = 256
+    # header_read_timeout_ms = 5000
+    # request_timeout_ms = 10000
+    # Reads are open by default, which suits loopback or a firewalled monitoring network.
+    # Beyond that, give an [[alarms.tokens]] entry the right "read": every read but /healthz,
+    # /readyz and the viewer's page then needs `Authorization: Bearer <token>` (Prometheus:
+    # `authorization` in its scrape config). Ten failed authentications from one address
+    # within a minute make that address wait out the minute; each failure is counted in
+    # rotorwatch_http_auth_failures_total and logged.
 
     [analysis]
     window = 65536

@@ -105,26 +105,20 @@ pub fn rfc3339(ms: i64) -> String {
     )
 }
 
-/// Parses `YYYY-MM-DDTHH:MM:SS[.fff]Z` to Unix ms.
+/// Parses an RFC 3339 time (`2026-12-12T10:00:00Z`, `...T10:00:00.250+01:00`) to Unix
+/// ms; `None` for anything else, a date that does not exist (31 February) or a year
+/// beyond 9999.
 pub fn parse_rfc3339(s: &str) -> Option<i64> {
-    let s = s.strip_suffix('Z')?;
-    let (date, time) = s.split_once('T')?;
-    let mut d = date.split('-').map(|v| v.parse::<i64>().ok());
-    let (y, m, dd) = (d.next()??, d.next()??, d.next()??);
-    let (hms, frac) = time.split_once('.').unwrap_or((time, "0"));
-    let mut t = hms.split(':').map(|v| v.parse::<i64>().ok());
-    let (hh, mm, ss) = (t.next()??, t.next()??, t.next()??);
-    if !(1..=12).contains(&m) || !(1..=31).contains(&dd) || hh > 23 || mm > 59 || ss > 60 {
+    // RFC 3339 requires the `T` (or a space) and an offset; jiff's parser also takes
+    // a few looser forms, which are refused here.
+    let b = s.as_bytes();
+    let zulu = matches!(b.last(), Some(b'Z' | b'z'));
+    let offset = b.len() > 6 && matches!(b[b.len() - 6], b'+' | b'-') && b[b.len() - 3] == b':';
+    if !(s.contains(['T', 't']) && (zulu || offset)) {
         return None;
     }
-    let ms: i64 = format!("{frac:0<3}")[..3].parse().ok()?;
-    let (y2, m2) = if m <= 2 { (y - 1, m + 9) } else { (y, m - 3) };
-    let era = y2.div_euclid(400);
-    let yoe = y2.rem_euclid(400);
-    let doy = (153 * m2 + 2) / 5 + dd - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Some(((days * 86_400 + hh * 3600 + mm * 60 + ss) * 1000) + ms)
+    let t: jiff::Timestamp = s.parse().ok()?;
+    Some(t.as_millisecond())
 }
 
 /// Backoff before attempt `attempts + 1`: 0.5 s doubling to at most 5 min, with ±25 %

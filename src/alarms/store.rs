@@ -216,6 +216,8 @@ pub struct HistoryFilter {
     pub until_ms: Option<i64>,
     /// Most rows (newest first).
     pub limit: usize,
+    /// Only rows older than this id: the cursor of the next page.
+    pub before_id: Option<i64>,
 }
 
 /// The database.
@@ -487,7 +489,7 @@ impl Store {
             .conn
             .prepare(
                 "SELECT id, alarm_id, time_ms, channel, rule, from_level, to_level, value, message, evidence FROM transitions \
-                 WHERE (?1 IS NULL OR channel = ?1) AND (?2 IS NULL OR to_level = ?2) AND (?3 IS NULL OR time_ms >= ?3) AND (?4 IS NULL OR time_ms <= ?4) \
+                 WHERE (?1 IS NULL OR channel = ?1) AND (?2 IS NULL OR to_level = ?2) AND (?3 IS NULL OR time_ms >= ?3) AND (?4 IS NULL OR time_ms <= ?4) AND (?6 IS NULL OR id < ?6) \
                  ORDER BY id DESC LIMIT ?5",
             )
             .map_err(|e| self.err(e))?;
@@ -498,7 +500,8 @@ impl Store {
                     f.level,
                     f.since_ms,
                     f.until_ms,
-                    f.limit.max(1) as i64
+                    f.limit.max(1) as i64,
+                    f.before_id
                 ],
                 |r| {
                     let ev: String = r.get(9)?;
@@ -637,15 +640,28 @@ impl Store {
         &self,
         limit: usize,
     ) -> Result<(Vec<OutboxRow>, Vec<OutboxRow>, i64), StoreError> {
+        self.notifications_before(limit, None)
+    }
+
+    /// As [`Store::notifications`], the pending and dead rows older than `before_id` only
+    /// (the cursor of the next page).
+    ///
+    /// # Errors
+    /// A database failure.
+    pub fn notifications_before(
+        &self,
+        limit: usize,
+        before_id: Option<i64>,
+    ) -> Result<(Vec<OutboxRow>, Vec<OutboxRow>, i64), StoreError> {
         let q = |cond: &str| -> Result<Vec<OutboxRow>, StoreError> {
             let mut st = self
                 .conn
                 .prepare(&format!(
-                    "SELECT {OUTBOX_COLS} FROM outbox WHERE {cond} ORDER BY id DESC LIMIT ?1"
+                    "SELECT {OUTBOX_COLS} FROM outbox WHERE {cond} AND (?2 IS NULL OR id < ?2) ORDER BY id DESC LIMIT ?1"
                 ))
                 .map_err(|e| self.err(e))?;
             let rows = st
-                .query_map(params![limit as i64], outbox_row)
+                .query_map(params![limit as i64, before_id], outbox_row)
                 .map_err(|e| self.err(e))?
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(|e| self.err(e))?;

@@ -431,7 +431,7 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
     after_help = "Subscribes to a stream the way the daemon does, validates every frame against the \
 given layout and prints what arrived: frames and samples accepted, rejects by reason \
 (version, channel_count, length, sample_rate_invalid, sample_rate_changed, non_finite, \
-seq_backwards), frames missed from the seq gaps, publisher restarts and stale periods. Use \
+seq_backwards, second_publisher), frames missed from the seq gaps, publisher restarts and stale periods. Use \
 it to check a DAQ publisher before pointing the daemon at it.\n\nExample:\n  rotorwatch ingest-check --stream fan1 --channels 2 --rate 25600 --seconds 10 --json"
 )]
 pub struct IngestCheckArgs {

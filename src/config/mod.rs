@@ -173,7 +173,8 @@ pub struct TokenConfig {
     /// Environment variable holding the token instead.
     #[serde(default)]
     pub token_env: Option<String>,
-    /// What it may do: `ack`, `baseline`.
+    /// What it may do: `ack`, `baseline`, `read` (once a token has `read`, every read but
+    /// the probes needs a token with it).
     pub rights: Vec<String>,
 }
 
@@ -188,6 +189,35 @@ pub struct HttpConfig {
     /// Address and port to listen on (default 127.0.0.1:8080: local only).
     #[serde(default = "default_bind")]
     pub bind: String,
+    /// Connections served at once; more are closed at accept.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// Longest wait for a request's headers, and for the next request of an idle
+    /// connection, milliseconds.
+    #[serde(default = "default_header_read_timeout_ms")]
+    pub header_read_timeout_ms: u64,
+    /// Longest time to answer a request, milliseconds (503 `timeout` after it).
+    #[serde(default = "default_request_timeout_ms")]
+    pub request_timeout_ms: u64,
+    /// Threads of the HTTP runtime (kept few, so that requests never crowd the analysis).
+    #[serde(default = "default_http_threads")]
+    pub threads: usize,
+}
+
+fn default_max_connections() -> usize {
+    256
+}
+
+fn default_header_read_timeout_ms() -> u64 {
+    5_000
+}
+
+fn default_request_timeout_ms() -> u64 {
+    10_000
+}
+
+fn default_http_threads() -> usize {
+    2
 }
 
 fn default_bind() -> String {
@@ -198,6 +228,10 @@ impl Default for HttpConfig {
     fn default() -> Self {
         HttpConfig {
             bind: default_bind(),
+            max_connections: default_max_connections(),
+            header_read_timeout_ms: default_header_read_timeout_ms(),
+            request_timeout_ms: default_request_timeout_ms(),
+            threads: default_http_threads(),
         }
     }
 }
@@ -507,6 +541,24 @@ impl ServeConfig {
                 ),
             );
         }
+        let h = &self.http;
+        if !(1..=65_536).contains(&h.max_connections) {
+            bad(
+                "http.max_connections".into(),
+                format!("{}; use 1 to 65536", h.max_connections),
+            );
+        }
+        for (key, v) in [
+            ("http.header_read_timeout_ms", h.header_read_timeout_ms),
+            ("http.request_timeout_ms", h.request_timeout_ms),
+        ] {
+            if !(100..=3_600_000).contains(&v) {
+                bad(key.into(), format!("{v}; use 100 ms to one hour (3600000)"));
+            }
+        }
+        if !(1..=16).contains(&h.threads) {
+            bad("http.threads".into(), format!("{}; use 1 to 16", h.threads));
+        }
         let a = &self.analysis;
         if a.threads > 256 {
             bad(
@@ -815,8 +867,8 @@ impl ServeConfig {
                 );
             }
             for r in &t.rights {
-                if !matches!(r.as_str(), "ack" | "baseline") {
-                    bad(p("rights"), format!("{r:?}; use ack or baseline"));
+                if !matches!(r.as_str(), "ack" | "baseline" | "read") {
+                    bad(p("rights"), format!("{r:?}; use ack, baseline or read"));
                 }
             }
         }

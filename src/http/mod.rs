@@ -13,7 +13,7 @@ use crate::bearing::Family;
 use crate::dsp::FftEngine;
 use crate::metrics::Metrics;
 use crate::monitor::report::family_id;
-use crate::monitor::{Channel, Monitor};
+use crate::monitor::{Channel, ReadModel};
 use axum::body::Bytes;
 use axum::extract::DefaultBodyLimit;
 use axum::extract::rejection::BytesRejection;
@@ -29,6 +29,8 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
+pub mod server;
+
 /// The transform engine of the raw spectra formed on request (its plans are kept between
 /// requests; requests take turns, a millisecond each).
 static RAW_FFT: std::sync::LazyLock<std::sync::Mutex<FftEngine>> =
@@ -37,12 +39,143 @@ static RAW_FFT: std::sync::LazyLock<std::sync::Mutex<FftEngine>> =
 /// What the handlers share.
 #[derive(Debug)]
 pub struct AppState {
-    /// The running monitor.
-    pub monitor: Arc<Monitor>,
+    /// The monitor's latest state.
+    pub monitor: ReadModel,
     /// The metrics registry.
     pub metrics: Arc<Metrics>,
     /// The alarm side.
     pub alarms: AlarmApi,
+    /// Requests by matched route.
+    pub http: HttpMetrics,
+    /// Longest time to answer a request.
+    pub request_timeout: std::time::Duration,
+    /// The connection loop's counters.
+    pub connections: Arc<server::ConnectionStats>,
+    /// The serialised channel list and when it was made: a burst of polls serialises it
+    /// once per [`CHANNELS_MAX_AGE`], not once per request.
+    channels_cache: std::sync::Mutex<Option<(std::time::Instant, Bytes)>>,
+}
+
+/// Longest a served channel list lags the live state.
+pub const CHANNELS_MAX_AGE: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// The address a request came from, set by the connection loop.
+#[derive(Debug, Clone, Copy)]
+pub struct Peer(pub std::net::SocketAddr);
+
+impl AppState {
+    /// The state of a router over `monitor`, registering the request metrics in
+    /// `metrics`' registry.
+    ///
+    /// # Errors
+    /// When the registry holds the request metrics already (one state per registry).
+    pub fn new(
+        monitor: ReadModel,
+        metrics: Arc<Metrics>,
+        alarms: AlarmApi,
+    ) -> prometheus::Result<AppState> {
+        Ok(AppState {
+            http: HttpMetrics::register(&metrics.registry)?,
+            request_timeout: std::time::Duration::from_secs(10),
+            connections: Arc::default(),
+            channels_cache: std::sync::Mutex::new(None),
+            monitor,
+            metrics,
+            alarms,
+        })
+    }
+}
+
+impl AlarmApi {
+    /// The alarm endpoints' view of `engine`, reading the history through `store` (a
+    /// connection of their own), with bearer `tokens` as (who, token, rights).
+    pub fn new(
+        engine: &crate::alarms::engine::AlarmEngine,
+        store: Store,
+        tokens: Vec<(String, String, Vec<String>)>,
+    ) -> AlarmApi {
+        AlarmApi {
+            requests: engine.sender(),
+            shared: engine.shared.clone(),
+            store: std::sync::Mutex::new(store),
+            reads_need_token: tokens.iter().any(|(_, _, r)| r.iter().any(|r| r == "read")),
+            tokens,
+            guard: AuthGuard::default(),
+        }
+    }
+}
+
+/// Requests counted and timed by matched route (the route's pattern, never the path
+/// asked for, so that the labels stay bounded).
+#[derive(Debug, Clone)]
+pub struct HttpMetrics {
+    requests: prometheus::IntCounterVec,
+    seconds: prometheus::HistogramVec,
+    auth_failures: prometheus::IntCounterVec,
+}
+
+impl HttpMetrics {
+    /// The request metrics, registered in `registry`.
+    ///
+    /// # Errors
+    /// When `registry` holds them already.
+    pub fn register(registry: &prometheus::Registry) -> prometheus::Result<HttpMetrics> {
+        let requests = prometheus::IntCounterVec::new(
+            prometheus::Opts::new(
+                "rotorwatch_http_requests_total",
+                "HTTP requests answered, by matched route, method and status.",
+            ),
+            &["route", "method", "status"],
+        )?;
+        let seconds = prometheus::HistogramVec::new(
+            prometheus::HistogramOpts::new(
+                "rotorwatch_http_request_duration_seconds",
+                "Time to answer an HTTP request (to its headers), by matched route.",
+            )
+            .buckets(vec![0.001, 0.005, 0.025, 0.1, 0.5, 2.5, 10.0]),
+            &["route"],
+        )?;
+        let auth_failures = prometheus::IntCounterVec::new(
+            prometheus::Opts::new(
+                "rotorwatch_http_auth_failures_total",
+                "Requests refused for their credentials, by reason (missing, malformed, unknown_token, forbidden, rate_limited).",
+            ),
+            &["reason"],
+        )?;
+        registry.register(Box::new(requests.clone()))?;
+        registry.register(Box::new(seconds.clone()))?;
+        registry.register(Box::new(auth_failures.clone()))?;
+        Ok(HttpMetrics {
+            requests,
+            seconds,
+            auth_failures,
+        })
+    }
+}
+
+/// Counts and times a request under its matched route (`unmatched` for the fallback).
+async fn track(
+    State(s): State<Shared>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let route = req
+        .extensions()
+        .get::<axum::extract::MatchedPath>()
+        .map_or("unmatched", |m| m.as_str())
+        .to_owned();
+    let method = req.method().as_str().to_owned();
+    let t0 = std::time::Instant::now();
+    let response = next.run(req).await;
+    s.http
+        .seconds
+        .with_label_values(&[route.as_str()])
+        .observe(t0.elapsed().as_secs_f64());
+    s.http
+        .requests
+        .with_label_values(&[route.as_str(), method.as_str(), response.status().as_str()])
+        .inc();
+    response
 }
 
 /// What the alarm endpoints need.
@@ -55,6 +188,55 @@ pub struct AlarmApi {
     pub store: std::sync::Mutex<Store>,
     /// Bearer tokens: (who, token, rights).
     pub tokens: Vec<(String, String, Vec<String>)>,
+    /// Some token has the `read` right: then every read but the probes needs one.
+    pub reads_need_token: bool,
+    /// Failed authentications by peer.
+    pub guard: AuthGuard,
+}
+
+/// Failed authentications by peer address: a peer that fails [`AUTH_MAX_FAILURES`] times
+/// within [`AUTH_WINDOW`] is answered 429 without its token being looked at until the
+/// window ends, so that guessing is slow; and the log gets a line at the first failure and
+/// at each doubling, not one per attempt.
+#[derive(Debug, Default)]
+pub struct AuthGuard {
+    peers: std::sync::Mutex<HashMap<Option<std::net::IpAddr>, (std::time::Instant, u32)>>,
+}
+
+/// Failures of one peer that make it wait.
+pub const AUTH_MAX_FAILURES: u32 = 10;
+/// The window the failures are counted over.
+pub const AUTH_WINDOW: std::time::Duration = std::time::Duration::from_secs(60);
+/// Peers remembered at most (the oldest windows are forgotten first).
+const AUTH_PEERS: usize = 4096;
+
+impl AuthGuard {
+    /// How long `peer` must still wait, when it has failed too often.
+    fn waiting(&self, peer: Option<std::net::IpAddr>) -> Option<std::time::Duration> {
+        let peers = self.peers.lock().unwrap_or_else(|p| p.into_inner());
+        let (since, n) = peers.get(&peer)?;
+        let left = AUTH_WINDOW.checked_sub(since.elapsed())?;
+        (*n >= AUTH_MAX_FAILURES).then_some(left)
+    }
+
+    /// Counts a failure of `peer`; returns its failures in the window.
+    fn failed(&self, peer: Option<std::net::IpAddr>) -> u32 {
+        let mut peers = self.peers.lock().unwrap_or_else(|p| p.into_inner());
+        if peers.len() >= AUTH_PEERS && !peers.contains_key(&peer) {
+            peers.retain(|_, (since, _)| since.elapsed() < AUTH_WINDOW);
+            if peers.len() >= AUTH_PEERS
+                && let Some(oldest) = peers.iter().min_by_key(|(_, (t, _))| *t).map(|(k, _)| *k)
+            {
+                peers.remove(&oldest);
+            }
+        }
+        let e = peers.entry(peer).or_insert((std::time::Instant::now(), 0));
+        if e.0.elapsed() >= AUTH_WINDOW {
+            *e = (std::time::Instant::now(), 0);
+        }
+        e.1 = e.1.saturating_add(1);
+        e.1
+    }
 }
 
 impl std::fmt::Debug for AlarmApi {
@@ -126,7 +308,59 @@ pub fn router(state: Shared) -> Router {
         .route("/api/v1/notifications", get(notifications))
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .fallback(not_found)
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            read_guard,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            limit_time,
+        ))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), track))
         .with_state(state)
+}
+
+/// Answers 503 `timeout` to a request not answered within the configured time.
+async fn limit_time(
+    State(s): State<Shared>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    match tokio::time::timeout(s.request_timeout, next.run(req)).await {
+        Ok(r) => r,
+        Err(_) => ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "timeout",
+            format!(
+                "no answer within {} ms; ask for less (a smaller limit) or try again",
+                s.request_timeout.as_millis()
+            ),
+        )
+        .into_response(),
+    }
+}
+
+/// With a token that has the `read` right configured, every read but the probes
+/// (`/healthz`, `/readyz`) and the viewer's page needs a token with that right.
+async fn read_guard(
+    State(s): State<Shared>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let read = matches!(
+        *req.method(),
+        axum::http::Method::GET | axum::http::Method::HEAD
+    );
+    if s.alarms.reads_need_token
+        && read
+        && !matches!(req.uri().path(), "/healthz" | "/readyz" | "/")
+    {
+        let peer = req.extensions().get::<Peer>().map(|p| p.0.ip());
+        if let Err(r) = authorize(&s, req.headers(), peer, "read") {
+            return r;
+        }
+    }
+    next.run(req).await
 }
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
@@ -178,13 +412,7 @@ async fn readyz(State(s): State<Shared>) -> Response {
 
 async fn metrics(State(s): State<Shared>) -> Response {
     s.metrics.refresh(&s.monitor);
-    let depth = s
-        .alarms
-        .store
-        .lock()
-        .map_err(|_| ())
-        .and_then(|st| st.outbox_depth().map_err(|_| ()));
-    if let Ok((pending, dead, oldest)) = depth {
+    if let Ok((pending, dead, oldest)) = with_store(&s, |st| st.outbox_depth()).await {
         let age = oldest.map_or(0.0, |t| (now_ms() - t).max(0) as f64 / 1e3);
         s.metrics.set_outbox(
             pending,
@@ -233,9 +461,17 @@ fn summary(s: &AppState, c: &Channel) -> Value {
     })
 }
 
-async fn channels(State(s): State<Shared>) -> Json<Value> {
+async fn channels(State(s): State<Shared>) -> Response {
+    let mut cache = s.channels_cache.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some((made, body)) = cache.as_ref()
+        && made.elapsed() < CHANNELS_MAX_AGE
+    {
+        return json_bytes(body.clone());
+    }
     let list: Vec<Value> = s.monitor.channels.iter().map(|c| summary(&s, c)).collect();
-    Json(json!({ "channels": list }))
+    let body = Bytes::from(json!({ "channels": list }).to_string());
+    *cache = Some((std::time::Instant::now(), body.clone()));
+    json_bytes(body)
 }
 
 async fn channel(State(s): State<Shared>, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {
@@ -458,13 +694,73 @@ fn time_param(name: &str, v: &str) -> Result<i64, ApiError> {
         })
 }
 
+/// Most rows in one page of the history or the outbox: a page stays a few megabytes
+/// whatever the database holds; `next_before` leads to the next.
+pub const MAX_PAGE: usize = 1000;
+
+/// Runs `f` on the API's database connection on a blocking thread, so that SQLite never
+/// holds an async worker (the probes and the other routes keep answering).
+async fn with_store<T: Send + 'static>(
+    s: &Shared,
+    f: impl FnOnce(&Store) -> Result<T, crate::alarms::store::StoreError> + Send + 'static,
+) -> Result<T, ApiError> {
+    let s = s.clone();
+    tokio::task::spawn_blocking(move || {
+        let st = s.alarms.store.lock().unwrap_or_else(|p| p.into_inner());
+        f(&st)
+    })
+    .await
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))?
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))
+}
+
+/// The `limit` and `before` parameters of a paged list.
+fn page_params(q: &HashMap<String, String>) -> Result<(usize, Option<i64>), ApiError> {
+    let limit = match q.get("limit") {
+        None => 100,
+        Some(v) => match v.parse::<usize>() {
+            Ok(n) if (1..=MAX_PAGE).contains(&n) => n,
+            _ => {
+                return Err(bad_param(format!(
+                    "limit={v:?}; use 1 to {MAX_PAGE}, and next_before for the next page"
+                )));
+            }
+        },
+    };
+    let before = match q.get("before") {
+        None => None,
+        Some(v) => match v.parse::<i64>() {
+            Ok(n) if n > 0 => Some(n),
+            _ => {
+                return Err(bad_param(format!(
+                    "before={v:?}; use the next_before of the previous page"
+                )));
+            }
+        },
+    };
+    Ok((limit, before))
+}
+
+/// A page of the history, serialised straight from the rows.
+#[derive(serde::Serialize)]
+struct HistoryPage {
+    transitions: Vec<crate::alarms::store::TransitionRow>,
+    /// The `before` of the next page; null on the last.
+    next_before: Option<i64>,
+}
+
 async fn history(
     State(s): State<Shared>,
     Query(q): Query<HashMap<String, String>>,
-) -> Result<Json<Value>, ApiError> {
-    check_params(&q, &["channel", "level", "since", "until", "limit"])?;
+) -> Result<Response, ApiError> {
+    check_params(
+        &q,
+        &["channel", "level", "since", "until", "limit", "before"],
+    )?;
+    let (limit, before_id) = page_params(&q)?;
     let mut f = HistoryFilter {
-        limit: 100,
+        limit,
+        before_id,
         ..Default::default()
     };
     if let Some(c) = q.get("channel") {
@@ -487,24 +783,66 @@ async fn history(
     if let Some(v) = q.get("until") {
         f.until_ms = Some(time_param("until", v)?);
     }
-    if let Some(v) = q.get("limit") {
-        f.limit = match v.parse::<usize>() {
-            Ok(n) if (1..=10_000).contains(&n) => n,
-            _ => return Err(bad_param(format!("limit={v:?}; use 1 to 10000"))),
-        };
-    }
-    let rows = s
-        .alarms
-        .store
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
-        .history(&f)
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))?;
-    Ok(Json(json!({ "transitions": rows })))
+    // The rows and their serialisation stay off the async workers.
+    with_store(&s, move |st| {
+        let rows = st.history(&f)?;
+        let next_before = (rows.len() == f.limit)
+            .then(|| rows.last().map(|r| r.id))
+            .flatten();
+        Ok(serde_json::to_vec(&HistoryPage {
+            transitions: rows,
+            next_before,
+        }))
+    })
+    .await?
+    .map(json_bytes)
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))
 }
 
-/// The caller's name when its bearer token grants `right`.
-fn authorize(s: &AppState, headers: &HeaderMap, right: &str) -> Result<String, Response> {
+/// A response of serialised JSON.
+fn json_bytes(body: impl Into<axum::body::Body>) -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], body.into()).into_response()
+}
+
+/// The caller's name when its bearer token grants `right`. A failure is counted by
+/// reason, logged (at the first failure of a peer and at each doubling) and held against
+/// the peer ([`AuthGuard`]).
+fn authorize(
+    s: &AppState,
+    headers: &HeaderMap,
+    peer: Option<std::net::IpAddr>,
+    right: &str,
+) -> Result<String, Response> {
+    let guard = &s.alarms.guard;
+    if let Some(wait) = guard.waiting(peer) {
+        s.http
+            .auth_failures
+            .with_label_values(&["rate_limited"])
+            .inc();
+        let mut r = ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "too_many_failures",
+            format!(
+                "{AUTH_MAX_FAILURES} failed authentications within {} s; wait {} s",
+                AUTH_WINDOW.as_secs(),
+                wait.as_secs() + 1
+            ),
+        )
+        .into_response();
+        if let Ok(v) = axum::http::HeaderValue::from_str(&(wait.as_secs() + 1).to_string()) {
+            r.headers_mut().insert(header::RETRY_AFTER, v);
+        }
+        return Err(r);
+    }
+    let fail = |reason: &'static str, r: Response| {
+        s.http.auth_failures.with_label_values(&[reason]).inc();
+        let n = guard.failed(peer);
+        if n.is_power_of_two() {
+            let peer = peer.map_or_else(|| "unknown".to_string(), |p| p.to_string());
+            tracing::warn!(peer = %peer, reason, right, failures_in_window = n, "authentication failed");
+        }
+        r
+    };
     let unauthorized = |m: &str| {
         let mut r = ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", m).into_response();
         r.headers_mut().insert(
@@ -514,13 +852,15 @@ fn authorize(s: &AppState, headers: &HeaderMap, right: &str) -> Result<String, R
         r
     };
     let Some(value) = headers.get(header::AUTHORIZATION) else {
-        return Err(unauthorized(
-            "this endpoint needs an Authorization: Bearer <token> header",
+        return Err(fail(
+            "missing",
+            unauthorized("this endpoint needs an Authorization: Bearer <token> header"),
         ));
     };
     let Some(token) = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")) else {
-        return Err(unauthorized(
-            "the Authorization header must be Bearer <token>",
+        return Err(fail(
+            "malformed",
+            unauthorized("the Authorization header must be Bearer <token>"),
         ));
     };
     // Compare every token in full, so the time taken says nothing about a near miss.
@@ -533,14 +873,17 @@ fn authorize(s: &AppState, headers: &HeaderMap, right: &str) -> Result<String, R
         if same { Some((who, rights)) } else { hit }
     });
     match found {
-        None => Err(unauthorized("unknown token")),
+        None => Err(fail("unknown_token", unauthorized("unknown token"))),
         Some((who, rights)) if rights.iter().any(|r| r == right) => Ok(who.clone()),
-        Some((who, _)) => Err(ApiError::new(
-            StatusCode::FORBIDDEN,
+        Some((who, _)) => Err(fail(
             "forbidden",
-            format!("token {who:?} lacks the right {right:?}"),
-        )
-        .into_response()),
+            ApiError::new(
+                StatusCode::FORBIDDEN,
+                "forbidden",
+                format!("token {who:?} lacks the right {right:?}"),
+            )
+            .into_response(),
+        )),
     }
 }
 
@@ -587,10 +930,11 @@ fn engine_busy() -> ApiError {
 async fn ack(
     State(s): State<Shared>,
     Path(id): Path<String>,
+    peer: Option<axum::Extension<Peer>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
-    let who = match authorize(&s, &headers, "ack") {
+    let who = match authorize(&s, &headers, peer.map(|p| p.0.0.ip()), "ack") {
         Ok(w) => w,
         Err(r) => return r,
     };
@@ -625,10 +969,11 @@ async fn ack(
 async fn baseline_reset(
     State(s): State<Shared>,
     Path(id): Path<String>,
+    peer: Option<axum::Extension<Peer>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
-    let who = match authorize(&s, &headers, "baseline") {
+    let who = match authorize(&s, &headers, peer.map(|p| p.0.0.ip()), "baseline") {
         Ok(w) => w,
         Err(r) => return r,
     };
@@ -656,14 +1001,27 @@ async fn baseline_reset(
     }
 }
 
-async fn notifications(State(s): State<Shared>) -> Result<Json<Value>, ApiError> {
-    let st = s.alarms.store.lock().unwrap_or_else(|p| p.into_inner());
-    let (pending, dead, delivered) = st
-        .notifications(100)
-        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "store", e.to_string()))?;
+async fn notifications(
+    State(s): State<Shared>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Response, ApiError> {
+    check_params(&q, &["limit", "before"])?;
+    let (limit, before) = page_params(&q)?;
+    let (pending, dead, delivered) =
+        with_store(&s, move |st| st.notifications_before(limit, before)).await?;
+    // A full list may go on: the next page starts below the newer of the two lists' last
+    // rows, so that no row is skipped (rows of the other list may show again).
+    let last = |rows: &[crate::alarms::store::OutboxRow]| {
+        (rows.len() == limit)
+            .then(|| rows.last().map(|r| r.id))
+            .flatten()
+    };
+    let next_before = last(&pending).max(last(&dead));
     Ok(Json(json!({
         "pending": pending,
         "dead_letters": dead,
         "delivered": delivered,
-    })))
+        "next_before": next_before,
+    }))
+    .into_response())
 }

@@ -71,11 +71,14 @@ pub enum Reject {
     NonFinite,
     /// `seq` is not above the last one of the same publisher (duplicate or reordered).
     SeqBackwards,
+    /// From a second publisher while the stream's publisher is still sending: two
+    /// publishers on one stream would interleave two signals into one.
+    SecondPublisher,
 }
 
 impl Reject {
     /// Every reason, in counter order.
-    pub const ALL: [Reject; 7] = [
+    pub const ALL: [Reject; 8] = [
         Reject::Version,
         Reject::ChannelCount,
         Reject::Length,
@@ -83,6 +86,7 @@ impl Reject {
         Reject::SampleRateChanged,
         Reject::NonFinite,
         Reject::SeqBackwards,
+        Reject::SecondPublisher,
     ];
 
     /// Index into a counter array of [`Reject::ALL`]'s length.
@@ -100,6 +104,7 @@ impl Reject {
             Reject::SampleRateChanged => "sample_rate_changed",
             Reject::NonFinite => "non_finite",
             Reject::SeqBackwards => "seq_backwards",
+            Reject::SecondPublisher => "second_publisher",
         }
     }
 
@@ -119,6 +124,7 @@ impl std::fmt::Display for Reject {
             Reject::SampleRateChanged => "sample rate changed",
             Reject::NonFinite => "NaN or infinite sample",
             Reject::SeqBackwards => "sequence number went backwards",
+            Reject::SecondPublisher => "a second publisher while the first is still sending",
         })
     }
 }
@@ -228,6 +234,82 @@ impl SeqTracker {
         };
         self.last = Some((origin, seq));
         Ok(ev)
+    }
+}
+
+/// Which publisher a stream belongs to. The first publisher owns it; a frame of another
+/// one is refused ([`Reject::SecondPublisher`]) while the owner keeps sending, and takes
+/// the stream over once the owner has been silent for four of its frame intervals (at
+/// least `floor_ns`, at most `ceiling_ns`): a publisher that restarts loses a few
+/// frames' time, two publishers at once never mix.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Ownership {
+    owner: Option<Owner>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Owner {
+    origin: u128,
+    last_ns: u64,
+    /// Mean interval between the owner's frames (0 until its second frame).
+    interval_ns: u64,
+}
+
+impl Ownership {
+    /// A stream nobody has published on.
+    pub fn new() -> Self {
+        Ownership::default()
+    }
+
+    /// Admits a frame of publisher `origin` arriving at `now_ns` (a monotonic clock), or
+    /// refuses it as a second publisher's.
+    ///
+    /// # Errors
+    /// [`Reject::SecondPublisher`] for another origin than the owner's while the owner is
+    /// live.
+    pub fn admit(
+        &mut self,
+        origin: u128,
+        now_ns: u64,
+        floor_ns: u64,
+        ceiling_ns: u64,
+    ) -> Result<(), Reject> {
+        match &mut self.owner {
+            Some(o) if o.origin == origin => {
+                let dt = now_ns.saturating_sub(o.last_ns);
+                o.interval_ns = if o.interval_ns == 0 {
+                    dt
+                } else {
+                    // A mean over about eight frames: one late frame does not move it far.
+                    (o.interval_ns.saturating_mul(7).saturating_add(dt)) / 8
+                };
+                o.last_ns = now_ns;
+                Ok(())
+            }
+            Some(o) => {
+                let patience = o
+                    .interval_ns
+                    .saturating_mul(4)
+                    .clamp(floor_ns, ceiling_ns.max(floor_ns));
+                if now_ns.saturating_sub(o.last_ns) < patience {
+                    return Err(Reject::SecondPublisher);
+                }
+                self.owner = Some(Owner {
+                    origin,
+                    last_ns: now_ns,
+                    interval_ns: 0,
+                });
+                Ok(())
+            }
+            None => {
+                self.owner = Some(Owner {
+                    origin,
+                    last_ns: now_ns,
+                    interval_ns: 0,
+                });
+                Ok(())
+            }
+        }
     }
 }
 

@@ -5,7 +5,8 @@
 //! caller reads ([`IngestStats`]). No metrics crate here: the caller exports what it reads.
 
 use super::frame::{
-    ChannelRing, FrameHeader, Reject, SeqEvent, SeqTracker, StreamSpec, deinterleave, validate,
+    ChannelRing, FrameHeader, Ownership, Reject, SeqEvent, SeqTracker, StreamSpec, deinterleave,
+    validate,
 };
 use super::shm::{FrameSubscriber, ShmError};
 use iceoryx2::prelude::*;
@@ -111,7 +112,8 @@ pub struct StatsSnapshot {
 }
 
 impl IngestStats {
-    fn new() -> Self {
+    /// Counters at zero, before the first frame.
+    pub fn new() -> Self {
         let s = IngestStats::default();
         s.last_seq.store(u64::MAX, Ordering::Relaxed);
         s
@@ -277,6 +279,11 @@ impl Ingest {
         self.stats.clone()
     }
 
+    /// The per-channel rings, shared.
+    pub fn rings_arc(&self) -> Arc<Mutex<Vec<ChannelRing>>> {
+        self.rings.clone()
+    }
+
     /// A copy of the counters.
     pub fn snapshot(&self) -> StatsSnapshot {
         self.stats.snapshot(&self.stream)
@@ -326,9 +333,13 @@ struct State<'a> {
     stats: &'a IngestStats,
     rings: &'a Mutex<Vec<ChannelRing>>,
     seq: SeqTracker,
+    owner: Ownership,
     rate_hz: Option<f64>,
     last_good: Instant,
 }
+
+/// Shortest silence of a stream's publisher before another may take the stream over.
+const TAKEOVER_FLOOR: Duration = Duration::from_millis(50);
 
 impl State<'_> {
     fn reject(&self, r: Reject) {
@@ -340,6 +351,17 @@ impl State<'_> {
         if h.version != super::frame::FRAME_ABI_VERSION {
             // Nothing else in the header can be trusted, not even `seq`.
             return self.reject(Reject::Version);
+        }
+        // A second publisher's frames are refused before its sequence can pass for a
+        // restart of the first.
+        let ceiling = self.cfg.stale_after.max(TAKEOVER_FLOOR);
+        if let Err(r) = self.owner.admit(
+            origin,
+            monotonic_ns(),
+            TAKEOVER_FLOOR.as_nanos() as u64,
+            ceiling.as_nanos() as u64,
+        ) {
+            return self.reject(r);
         }
         // The sequence counts every frame that arrived, good or bad, so that a gap means
         // frames lost in transport only.
@@ -449,6 +471,7 @@ fn run(
         stats,
         rings,
         seq: SeqTracker::new(),
+        owner: Ownership::new(),
         rate_hz: cfg.spec.sample_rate_hz,
         last_good: Instant::now(),
     };

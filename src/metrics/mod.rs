@@ -10,7 +10,7 @@ use crate::bearing::Family;
 use crate::diagnosis::FaultClass;
 use crate::ingest::frame::Reject;
 use crate::monitor::report::family_id;
-use crate::monitor::{Channel, Latest, Monitor, ReportSink, Skip};
+use crate::monitor::{Channel, Latest, ReadModel, ReportSink, Skip};
 use prometheus::{
     Encoder, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGaugeVec, Opts,
     Registry, TextEncoder,
@@ -399,7 +399,7 @@ impl Metrics {
 
     /// Creates every series of the configured channels and streams at zero, so that
     /// dashboards and rate() see them from the first scrape.
-    pub fn register_monitor(&self, mon: &Monitor) {
+    pub fn register_monitor(&self, mon: &ReadModel) {
         for c in mon.channels.iter() {
             let l = [c.id.as_str(), c.machine.as_str(), c.bearing_name.as_str()];
             self.windows.with_label_values(&l);
@@ -426,7 +426,7 @@ impl Metrics {
     }
 
     /// Copies the transport counters of every stream into the registry.
-    pub fn refresh(&self, mon: &Monitor) {
+    pub fn refresh(&self, mon: &ReadModel) {
         for s in mon.streams.iter() {
             let st = &s.stats;
             let n = [s.name.as_str()];

@@ -19,7 +19,7 @@ use crate::config::{ServeConfig, SpeedSource};
 use crate::diagnosis::{Analyzer, Settings, Speed};
 use crate::dsp::spectrum::amplitude_spectrum;
 use crate::dsp::{FftEngine, Kurtogram};
-use crate::ingest::frame::StreamSpec;
+use crate::ingest::frame::{ChannelRing, StreamSpec};
 use crate::ingest::stream::{Ingest, IngestConfig, IngestError, IngestStats, monotonic_ns};
 use crate::signatures::Library;
 use report::{BandView, ChannelReport, SpectrumView, StatsView, VerdictView};
@@ -146,7 +146,18 @@ pub struct StreamHandle {
     pub channel_count: u32,
     /// Its counters.
     pub stats: Arc<IngestStats>,
-    ingest: Arc<Ingest>,
+    /// Its per-channel rings (the ingest thread's, or a detached model's own).
+    rings: Arc<Mutex<Vec<ChannelRing>>>,
+    /// The ingest thread; none in a detached model.
+    ingest: Option<Arc<Ingest>>,
+}
+
+impl StreamHandle {
+    /// Copies the newest `out.len()` samples of `channel` (see [`ChannelRing::copy_latest`]).
+    fn copy_latest(&self, channel: usize, out: &mut [f32]) -> Option<u64> {
+        let rings = self.rings.lock().unwrap_or_else(|p| p.into_inner());
+        rings.get(channel)?.copy_latest(out)
+    }
 }
 
 /// Where reports go besides the latest-state store.
@@ -239,6 +250,158 @@ pub fn load_library(cfg: &ServeConfig) -> Result<Library, String> {
     Ok(lib)
 }
 
+/// The monitor's latest state as its readers (the HTTP API, the metrics) see it: the
+/// channels with their latest reports and counters, the streams' counters and rings, the
+/// analysis queue. Clones share one state; nothing here starts or stops a thread.
+#[derive(Debug, Clone)]
+pub struct ReadModel {
+    /// Channels, in config order.
+    pub channels: Arc<Vec<Arc<Channel>>>,
+    /// Streams, in config order.
+    pub streams: Arc<Vec<StreamHandle>>,
+    /// Window length, samples.
+    pub window: usize,
+    queue: Arc<Queue>,
+    /// The analyser of a detached model, which analyses what it is fed on the caller's
+    /// thread.
+    detached: Option<Arc<Mutex<Detached>>>,
+}
+
+/// What a detached model analyses with.
+struct Detached {
+    analyzer: Analyzer,
+    library: LibrarySlot,
+    kurtogram_every: u32,
+}
+
+impl std::fmt::Debug for Detached {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Detached").finish_non_exhaustive()
+    }
+}
+
+impl ReadModel {
+    /// A model of `cfg`'s channels and streams with no transport and no threads: the
+    /// samples come from [`ReadModel::feed`]. For the HTTP API's tests and for tools that
+    /// serve recorded data.
+    ///
+    /// # Errors
+    /// [`MonitorError::Config`] when a channel names a stream or bearing that does not
+    /// exist.
+    pub fn detached(cfg: &ServeConfig, catalogue: &Catalogue) -> Result<ReadModel, MonitorError> {
+        let window = cfg.analysis.window;
+        let streams: Vec<StreamHandle> = cfg
+            .streams
+            .iter()
+            .map(|s| {
+                let stats = IngestStats::new();
+                if let Some(r) = s.sample_rate_hz {
+                    stats.sample_rate_bits.store(r.to_bits(), Ordering::Relaxed);
+                }
+                StreamHandle {
+                    name: s.name.clone(),
+                    channel_count: s.channels,
+                    stats: Arc::new(stats),
+                    rings: Arc::new(Mutex::new(
+                        (0..s.channels)
+                            .map(|_| ChannelRing::new(window + s.max_frame_samples as usize))
+                            .collect(),
+                    )),
+                    ingest: None,
+                }
+            })
+            .collect();
+        let channels = build_channels(cfg, catalogue, &streams)?;
+        Ok(ReadModel {
+            channels: Arc::new(channels),
+            streams: Arc::new(streams),
+            window,
+            queue: Arc::new(Queue::default()),
+            detached: Some(Arc::new(Mutex::new(Detached {
+                analyzer: Analyzer::new(settings(cfg)),
+                library: LibrarySlot::new(load_library(cfg)),
+                kurtogram_every: cfg.analysis.kurtogram_every.max(1),
+            }))),
+        })
+    }
+
+    /// Feeds `samples` (m/s²) of channel `id` at `sample_rate_hz` into a detached model,
+    /// counted as one frame of its stream, and analyses the newest window once the ring
+    /// holds one, as an analysis thread would: returns the channel's new latest results.
+    /// `None` for an unknown channel, a model that is not detached, or too few samples.
+    pub fn feed(&self, id: &str, samples: &[f32], sample_rate_hz: f64) -> Option<Arc<Latest>> {
+        let detached = self.detached.as_ref()?;
+        let c = self.channel(id)?;
+        let s = self.streams.get(c.stream_index)?;
+        s.rings
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_mut(c.index)?
+            .push_scaled(samples, 1.0);
+        let st = &s.stats;
+        if st.sample_rate_bits.load(Ordering::Relaxed) == 0 {
+            st.sample_rate_bits
+                .store(sample_rate_hz.to_bits(), Ordering::Relaxed);
+        }
+        st.frames.fetch_add(1, Ordering::Relaxed);
+        st.samples_per_channel
+            .fetch_add(samples.len() as u64, Ordering::Relaxed);
+        let arrived_ns = monotonic_ns();
+        st.last_frame_at_ns.store(arrived_ns, Ordering::Release);
+        let mut buf = vec![0f32; self.window];
+        let first = s.copy_latest(c.index, &mut buf)?;
+        let mut d = detached.lock().unwrap_or_else(|p| p.into_inner());
+        let d = &mut *d;
+        let cx = WindowContext {
+            analyzer: &mut d.analyzer,
+            library: &d.library,
+            kurtogram_every: d.kurtogram_every,
+        };
+        analyse_window(cx, s, c, &mut buf, first, arrived_ns)
+    }
+
+    /// The channel with id `id`.
+    pub fn channel(&self, id: &str) -> Option<&Arc<Channel>> {
+        self.channels.iter().find(|c| c.id == id)
+    }
+
+    /// True once every stream has delivered a good frame.
+    pub fn ready(&self) -> bool {
+        self.streams
+            .iter()
+            .all(|s| s.stats.frames.load(Ordering::Relaxed) > 0)
+    }
+
+    /// The raw spectrum (Hann, amplitude, peak-held as [`report::raw_view`] holds it) of
+    /// the newest window of `c` in its ring, with the stream sample index of the window's
+    /// first sample: formed on request, on the caller's thread (a window of 65,536
+    /// samples takes about a millisecond). `None` until the ring holds a window and the
+    /// stream's sample rate is known.
+    pub fn raw_spectrum(&self, c: &Channel, fft: &mut FftEngine) -> Option<(SpectrumView, u64)> {
+        let s = self.streams.get(c.stream_index)?;
+        let fs = s.stats.snapshot_rate()?;
+        let mut x = vec![0f32; self.window];
+        let first = s.copy_latest(c.index, &mut x)?;
+        let amplitude = amplitude_spectrum(fft, &x);
+        Some((report::raw_view(&amplitude, fs / x.len() as f64), first))
+    }
+
+    /// Windows waiting for an analysis thread.
+    pub fn queued(&self) -> usize {
+        self.queue.jobs.lock().map_or(0, |q| q.len())
+    }
+}
+
+/// The analysis settings of `cfg`.
+fn settings(cfg: &ServeConfig) -> Settings {
+    Settings {
+        slip: cfg.analysis.slip,
+        harmonics: cfg.analysis.harmonics,
+        false_alarm: cfg.analysis.false_alarm,
+        ..Settings::default()
+    }
+}
+
 impl std::fmt::Debug for Monitor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Monitor")
@@ -312,48 +475,11 @@ impl Monitor {
                 name: s.name.clone(),
                 channel_count: s.channels,
                 stats: ingest.stats_arc(),
-                ingest: Arc::new(ingest),
+                rings: ingest.rings_arc(),
+                ingest: Some(Arc::new(ingest)),
             });
         }
-        let mut channels = Vec::with_capacity(cfg.channels.len());
-        let mut ordinal: std::collections::HashMap<&str, u64> = Default::default();
-        for c in &cfg.channels {
-            // The channels of a stream take their windows at staggered phases of the hop,
-            // so that a frame makes a few of them due, not all at once: the pool sees an
-            // even load and a window waits for the ones before it only briefly.
-            let in_stream = cfg.channels.iter().filter(|o| o.stream == c.stream).count() as u64;
-            let k = ordinal.entry(c.stream.as_str()).or_insert(0);
-            let phase = *k * hop as u64 / in_stream.max(1);
-            *k += 1;
-            let stream_index = streams
-                .iter()
-                .position(|s| s.name == c.stream)
-                .ok_or_else(|| MonitorError::Config(format!("no stream {:?}", c.stream)))?;
-            let bearing = catalogue
-                .get(&c.bearing)
-                .ok_or_else(|| MonitorError::Config(format!("no bearing {:?}", c.bearing)))?
-                .clone();
-            channels.push(Arc::new(Channel {
-                id: c.id.clone(),
-                machine: c.machine.clone(),
-                bearing_name: c.bearing.clone(),
-                stream: c.stream.clone(),
-                stream_index,
-                index: c.index as usize,
-                bearing,
-                speed: c.speed,
-                band_hz: c.band_hz.or(cfg.analysis.band_hz),
-                latest: Mutex::new(None),
-                windows: AtomicU64::new(0),
-                skipped: Default::default(),
-                next_due: AtomicU64::new(window as u64 + phase),
-                pending: AtomicBool::new(false),
-                work: Mutex::new((None, 0)),
-                kurtogram_phase: channels.len() as u32,
-                kurtogram_deferred: AtomicU64::new(0),
-            }));
-        }
-        let channels = Arc::new(channels);
+        let channels = Arc::new(build_channels(cfg, catalogue, &streams)?);
         let streams = Arc::new(streams);
         let queue = Arc::new(Queue::default());
         let stop_scheduler = Arc::new(AtomicBool::new(false));
@@ -363,12 +489,7 @@ impl Monitor {
         } else {
             cfg.analysis.threads
         };
-        let settings = Settings {
-            slip: cfg.analysis.slip,
-            harmonics: cfg.analysis.harmonics,
-            false_alarm: cfg.analysis.false_alarm,
-            ..Settings::default()
-        };
+        let settings = settings(cfg);
         let library = LibrarySlot::new(load_library(cfg));
         let mut workers = Vec::with_capacity(threads);
         for i in 0..threads {
@@ -416,30 +537,20 @@ impl Monitor {
         })
     }
 
+    /// What readers see of the monitor: the channels, the streams and the queue, shared.
+    pub fn read_model(&self) -> ReadModel {
+        ReadModel {
+            channels: self.channels.clone(),
+            streams: self.streams.clone(),
+            window: self.window,
+            queue: self.queue.clone(),
+            detached: None,
+        }
+    }
+
     /// The channel with id `id`.
     pub fn channel(&self, id: &str) -> Option<&Arc<Channel>> {
         self.channels.iter().find(|c| c.id == id)
-    }
-
-    /// True once every stream has delivered a good frame.
-    pub fn ready(&self) -> bool {
-        self.streams
-            .iter()
-            .all(|s| s.stats.frames.load(Ordering::Relaxed) > 0)
-    }
-
-    /// The raw spectrum (Hann, amplitude, peak-held as [`report::raw_view`] holds it) of
-    /// the newest window of `c` in its ring, with the stream sample index of the window's
-    /// first sample: formed on request, on the caller's thread (a window of 65,536
-    /// samples takes about a millisecond). `None` until the ring holds a window and the
-    /// stream's sample rate is known.
-    pub fn raw_spectrum(&self, c: &Channel, fft: &mut FftEngine) -> Option<(SpectrumView, u64)> {
-        let s = self.streams.get(c.stream_index)?;
-        let fs = s.stats.snapshot_rate()?;
-        let mut x = vec![0f32; self.window];
-        let first = s.ingest.copy_latest(c.index, &mut x)?;
-        let amplitude = amplitude_spectrum(fft, &x);
-        Some((report::raw_view(&amplitude, fs / x.len() as f64), first))
     }
 
     /// Windows waiting for an analysis thread.
@@ -479,13 +590,14 @@ impl Monitor {
             Arc::into_inner(std::mem::replace(&mut self.streams, Arc::new(Vec::new())))
         {
             for s in streams {
-                match Arc::into_inner(s.ingest) {
-                    Some(ingest) => {
+                match s.ingest.map(Arc::into_inner) {
+                    None => {}
+                    Some(Some(ingest)) => {
                         if let Err(e) = ingest.stop() {
                             ingest_errors.push(e.to_string());
                         }
                     }
-                    None => threads_left += 1,
+                    Some(None) => threads_left += 1,
                 }
             }
         } else {
@@ -510,6 +622,55 @@ impl Drop for Monitor {
         self.stop_workers.store(true, Ordering::Relaxed);
         self.queue.ready.notify_all();
     }
+}
+
+/// The channels of `cfg`, each tied to its stream in `streams`.
+fn build_channels(
+    cfg: &ServeConfig,
+    catalogue: &Catalogue,
+    streams: &[StreamHandle],
+) -> Result<Vec<Arc<Channel>>, MonitorError> {
+    let window = cfg.analysis.window;
+    let hop = cfg.analysis.hop();
+    let mut channels = Vec::with_capacity(cfg.channels.len());
+    let mut ordinal: std::collections::HashMap<&str, u64> = Default::default();
+    for c in &cfg.channels {
+        // The channels of a stream take their windows at staggered phases of the hop,
+        // so that a frame makes a few of them due, not all at once: the pool sees an
+        // even load and a window waits for the ones before it only briefly.
+        let in_stream = cfg.channels.iter().filter(|o| o.stream == c.stream).count() as u64;
+        let k = ordinal.entry(c.stream.as_str()).or_insert(0);
+        let phase = *k * hop as u64 / in_stream.max(1);
+        *k += 1;
+        let stream_index = streams
+            .iter()
+            .position(|s| s.name == c.stream)
+            .ok_or_else(|| MonitorError::Config(format!("no stream {:?}", c.stream)))?;
+        let bearing = catalogue
+            .get(&c.bearing)
+            .ok_or_else(|| MonitorError::Config(format!("no bearing {:?}", c.bearing)))?
+            .clone();
+        channels.push(Arc::new(Channel {
+            id: c.id.clone(),
+            machine: c.machine.clone(),
+            bearing_name: c.bearing.clone(),
+            stream: c.stream.clone(),
+            stream_index,
+            index: c.index as usize,
+            bearing,
+            speed: c.speed,
+            band_hz: c.band_hz.or(cfg.analysis.band_hz),
+            latest: Mutex::new(None),
+            windows: AtomicU64::new(0),
+            skipped: Default::default(),
+            next_due: AtomicU64::new(window as u64 + phase),
+            pending: AtomicBool::new(false),
+            work: Mutex::new((None, 0)),
+            kurtogram_phase: channels.len() as u32,
+            kurtogram_deferred: AtomicU64::new(0),
+        }));
+    }
+    Ok(channels)
 }
 
 fn schedule(
@@ -602,121 +763,153 @@ impl Worker {
 
     fn window(&mut self, c: &Channel, job: Job) {
         let s = &self.streams[c.stream_index];
-        let t0 = Instant::now();
-        let Some(first) = s.ingest.copy_latest(c.index, &mut self.buf) else {
+        let Some(first) = s.copy_latest(c.index, &mut self.buf) else {
             return;
         };
-        let Some(fs) = s.stats.snapshot_rate() else {
-            return c.skip(Skip::NoRate);
+        let cx = WindowContext {
+            analyzer: &mut self.analyzer,
+            library: &self.library,
+            kurtogram_every: self.kurtogram_every,
         };
-        let (speed, source) = match c.speed {
-            SpeedSource::Fixed { rpm } => (Speed::Known(rpm / 60.0), "fixed"),
-            SpeedSource::Tachometer { fallback_rpm } => match s.stats.shaft_speed() {
-                Some(hz) => (Speed::Known(hz), "tachometer"),
-                None => match fallback_rpm {
-                    Some(rpm) => (Speed::Known(rpm / 60.0), "tachometer_fallback"),
-                    None => return c.skip(Skip::NoSpeed),
-                },
-            },
-            SpeedSource::Estimate {
-                nominal_rpm,
-                tolerance,
-            } => (
-                Speed::Estimate {
-                    nominal_hz: nominal_rpm / 60.0,
-                    tolerance,
-                },
-                "estimated",
-            ),
-        };
-        self.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
-        let mut work = c.work.lock().unwrap_or_else(|p| p.into_inner());
-        let late = monotonic_ns().saturating_sub(job.arrived_ns) > LATE_NS;
-        let plan = kurtogram_plan(work.1, self.kurtogram_every, late);
-        let reuse = work.0.as_ref().filter(|_| plan != KurtogramPlan::Refresh);
-        let reused = reuse.is_some();
-        if reused && plan == KurtogramPlan::Defer {
-            c.kurtogram_deferred.fetch_add(1, Ordering::Relaxed);
+        if let Some(latest) = analyse_window(cx, s, c, &mut self.buf, first, job.arrived_ns) {
+            self.sink.report(c, &latest);
         }
-        // The window's buffer is refilled from the ring next time: the analysis may use
-        // it as its transform buffer rather than copy it.
-        let r = self
-            .analyzer
-            .analyze_consuming(&mut self.buf, fs, speed, &c.bearing, reuse);
-        if reused {
-            work.1 += 1;
-        } else {
-            // The first kurtogram of a channel is kept for a share of the cycle that
-            // depends on the channel, the later ones for the whole cycle: refreshes are
-            // spread evenly over the hops (a kurtogram window costs about three others).
-            let age = if work.0.is_none() {
-                1 + c.kurtogram_phase % self.kurtogram_every
-            } else {
-                1
-            };
-            *work = (r.kurtogram.clone(), age);
-        }
-        drop(work);
-        let source = if r.nominal_speed_used {
-            "nominal"
-        } else {
-            source
-        };
-        let envelope = r.chosen_band().map(|b| report::envelope_view(&b.ses));
-        let band = r.chosen_band().map(|b| BandView {
-            role: b.role,
-            lo_hz: b.ses.band.lo_hz,
-            hi_hz: b.ses.band.hi_hz,
-            level: b.ses.band.level,
-            spectral_kurtosis: b.ses.kurtosis,
-            kurtogram_reused: reused,
-        });
-        let window_number = c.windows.fetch_add(1, Ordering::Relaxed) + 1;
-        let processing = t0.elapsed();
-        let report = ChannelReport {
-            channel: c.id.clone(),
-            machine: c.machine.clone(),
-            bearing: c.bearing_name.clone(),
-            stream: c.stream.clone(),
-            window_number,
-            time_unix_ms: SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map_or(0, |d| d.as_millis() as u64),
-            first_sample_index: first,
-            window_samples: self.buf.len(),
-            sample_rate_hz: fs,
-            shaft_hz: r.shaft_hz,
-            shaft_rpm: r.shaft_hz * 60.0,
-            speed_source: source,
-            speed_note: r.speed_note.clone(),
-            defect_frequencies_hz: r.frequencies,
-            stats: StatsView {
-                rms_mps2: r.stats.rms,
-                peak_mps2: r.stats.peak,
-                crest_factor: r.stats.crest,
-                kurtosis: r.stats.kurtosis,
-                velocity_rms_mps: r.velocity_rms,
-                velocity_rms_mm_s: r.velocity_rms * 1e3,
-                clipped_samples: r.stats.clipped,
-            },
-            band,
-            line_threshold: r.line_threshold,
-            lines: report::lines_view(&r),
-            signature_match: report::MatchView::of(&self.library.current(), &c.bearing_name, &r),
-            verdict: VerdictView {
-                class: r.verdict.class,
-                strength: r.verdict.strength,
-                score: r.verdict.score,
-                summary: r.verdict.summary.clone(),
-                evidence: r.verdict.evidence.clone(),
-            },
-            processing_ms: processing.as_secs_f64() * 1e3,
-            latency_ms: monotonic_ns().saturating_sub(job.arrived_ns) as f64 / 1e6,
-        };
-        let latest = Arc::new(Latest { report, envelope });
-        *c.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(latest.clone());
-        self.sink.report(c, &latest);
     }
+}
+
+/// What the analysis of one window borrows from its thread.
+struct WindowContext<'a> {
+    analyzer: &'a mut Analyzer,
+    library: &'a LibrarySlot,
+    kurtogram_every: u32,
+}
+
+/// Analyses the window in `buf` (cut from `s`'s ring, its first sample at stream index
+/// `first`) of channel `c`, and makes the report the channel's latest; `None` when the
+/// window is skipped (counted).
+fn analyse_window(
+    cx: WindowContext<'_>,
+    s: &StreamHandle,
+    c: &Channel,
+    buf: &mut [f32],
+    first: u64,
+    arrived_ns: u64,
+) -> Option<Arc<Latest>> {
+    let t0 = Instant::now();
+    let Some(fs) = s.stats.snapshot_rate() else {
+        c.skip(Skip::NoRate);
+        return None;
+    };
+    let (speed, source) = match c.speed {
+        SpeedSource::Fixed { rpm } => (Speed::Known(rpm / 60.0), "fixed"),
+        SpeedSource::Tachometer { fallback_rpm } => match s.stats.shaft_speed() {
+            Some(hz) => (Speed::Known(hz), "tachometer"),
+            None => match fallback_rpm {
+                Some(rpm) => (Speed::Known(rpm / 60.0), "tachometer_fallback"),
+                None => {
+                    c.skip(Skip::NoSpeed);
+                    return None;
+                }
+            },
+        },
+        SpeedSource::Estimate {
+            nominal_rpm,
+            tolerance,
+        } => (
+            Speed::Estimate {
+                nominal_hz: nominal_rpm / 60.0,
+                tolerance,
+            },
+            "estimated",
+        ),
+    };
+    cx.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
+    let mut work = c.work.lock().unwrap_or_else(|p| p.into_inner());
+    let late = monotonic_ns().saturating_sub(arrived_ns) > LATE_NS;
+    let plan = kurtogram_plan(work.1, cx.kurtogram_every, late);
+    let reuse = work.0.as_ref().filter(|_| plan != KurtogramPlan::Refresh);
+    let reused = reuse.is_some();
+    if reused && plan == KurtogramPlan::Defer {
+        c.kurtogram_deferred.fetch_add(1, Ordering::Relaxed);
+    }
+    // The window's buffer is refilled from the ring next time: the analysis may use
+    // it as its transform buffer rather than copy it.
+    let r = cx
+        .analyzer
+        .analyze_consuming(buf, fs, speed, &c.bearing, reuse);
+    if reused {
+        work.1 += 1;
+    } else {
+        // The first kurtogram of a channel is kept for a share of the cycle that
+        // depends on the channel, the later ones for the whole cycle: refreshes are
+        // spread evenly over the hops (a kurtogram window costs about three others).
+        let age = if work.0.is_none() {
+            1 + c.kurtogram_phase % cx.kurtogram_every
+        } else {
+            1
+        };
+        *work = (r.kurtogram.clone(), age);
+    }
+    drop(work);
+    let source = if r.nominal_speed_used {
+        "nominal"
+    } else {
+        source
+    };
+    let envelope = r.chosen_band().map(|b| report::envelope_view(&b.ses));
+    let band = r.chosen_band().map(|b| BandView {
+        role: b.role,
+        lo_hz: b.ses.band.lo_hz,
+        hi_hz: b.ses.band.hi_hz,
+        level: b.ses.band.level,
+        spectral_kurtosis: b.ses.kurtosis,
+        kurtogram_reused: reused,
+    });
+    let window_number = c.windows.fetch_add(1, Ordering::Relaxed) + 1;
+    let processing = t0.elapsed();
+    let report = ChannelReport {
+        channel: c.id.clone(),
+        machine: c.machine.clone(),
+        bearing: c.bearing_name.clone(),
+        stream: c.stream.clone(),
+        window_number,
+        time_unix_ms: SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64),
+        first_sample_index: first,
+        window_samples: buf.len(),
+        sample_rate_hz: fs,
+        shaft_hz: r.shaft_hz,
+        shaft_rpm: r.shaft_hz * 60.0,
+        speed_source: source,
+        speed_note: r.speed_note.clone(),
+        defect_frequencies_hz: r.frequencies,
+        stats: StatsView {
+            rms_mps2: r.stats.rms,
+            peak_mps2: r.stats.peak,
+            crest_factor: r.stats.crest,
+            kurtosis: r.stats.kurtosis,
+            velocity_rms_mps: r.velocity_rms,
+            velocity_rms_mm_s: r.velocity_rms * 1e3,
+            clipped_samples: r.stats.clipped,
+        },
+        band,
+        line_threshold: r.line_threshold,
+        lines: report::lines_view(&r),
+        signature_match: report::MatchView::of(&cx.library.current(), &c.bearing_name, &r),
+        verdict: VerdictView {
+            class: r.verdict.class,
+            strength: r.verdict.strength,
+            score: r.verdict.score,
+            summary: r.verdict.summary.clone(),
+            evidence: r.verdict.evidence.clone(),
+        },
+        processing_ms: processing.as_secs_f64() * 1e3,
+        latency_ms: monotonic_ns().saturating_sub(arrived_ns) as f64 / 1e6,
+    };
+    let latest = Arc::new(Latest { report, envelope });
+    *c.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(latest.clone());
+    Some(latest)
 }
 
 /// What a window does with its channel's kurtogram.

@@ -18,11 +18,11 @@ use crate::http::AlarmApi;
 use crate::http::{AppState, router};
 use crate::ingest::stream::IngestStats;
 use crate::metrics::Metrics;
-use crate::monitor::{Channel, Latest, Monitor, ReportSink};
+use crate::monitor::{Channel, Latest, Monitor, ReportSink, StreamHandle};
 use anyhow::{Context, Result};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
 /// How the daemon logs.
@@ -145,11 +145,11 @@ impl ReportSink for VerdictLog {
 }
 
 /// Watches the streams' counters and logs what changed: stale, recovered, gaps, rejects.
-fn watch_streams(mon: &Monitor, seen: &mut Vec<[u64; 5]>) {
-    if seen.len() != mon.streams.len() {
-        *seen = vec![[0; 5]; mon.streams.len()];
+fn watch_streams(streams: &[StreamHandle], seen: &mut Vec<[u64; 5]>) {
+    if seen.len() != streams.len() {
+        *seen = vec![[0; 5]; streams.len()];
     }
-    for (s, last) in mon.streams.iter().zip(seen.iter_mut()) {
+    for (s, last) in streams.iter().zip(seen.iter_mut()) {
         let st: &IngestStats = &s.stats;
         let now = [
             st.stale_events.load(Ordering::Relaxed),
@@ -194,12 +194,33 @@ async fn shutdown_signal() -> &'static str {
     }
 }
 
-/// Runs the daemon until SIGINT or SIGTERM.
+/// Runs the daemon on `[http] bind` until SIGINT or SIGTERM.
 ///
 /// # Errors
 /// When a stream cannot be subscribed, the HTTP address cannot be bound, or the runtime
 /// cannot start — each with what to do about it.
 pub fn serve(opts: ServeOptions) -> Result<()> {
+    let bind = opts.config.http.bind.clone();
+    let listener = std::net::TcpListener::bind(&bind).with_context(|| {
+        format!("cannot listen on {bind}; is another daemon running? Choose another address with --bind or [http] bind")
+    })?;
+    run(opts, listener, async {
+        let which = shutdown_signal().await;
+        info!(signal = which, "shutting down");
+    })
+}
+
+/// Runs the daemon, serving HTTP on `listener`, until `shutdown` completes; then stops
+/// in order (see the module's documentation).
+///
+/// # Errors
+/// When a stream cannot be subscribed, the listener cannot be used, or the runtime
+/// cannot start — each with what to do about it.
+pub fn run(
+    opts: ServeOptions,
+    listener: std::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<()> {
     let cfg = &opts.config;
     let catalogue = Catalogue::builtin();
     let env = |name: &str, what: &str| {
@@ -270,7 +291,8 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             .collect(),
     });
     let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
-    metrics.register_monitor(&monitor);
+    let model = monitor.read_model();
+    metrics.register_monitor(&model);
     match &*monitor.library.current() {
         Ok(lib) => info!(
             library = %lib.path().display(),
@@ -325,70 +347,107 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             Arc::new(move |sink, outcome| m.on_delivery(sink, outcome)),
         )
     };
-    let monitor = Arc::new(monitor);
     let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+        .worker_threads(cfg.http.threads)
+        .max_blocking_threads(BLOCKING_THREADS)
         .thread_name("http")
+        .on_thread_start(yield_to_analysis)
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    let bind = cfg.http.bind.clone();
-    let state = Arc::new(AppState {
-        monitor: monitor.clone(),
-        metrics: metrics.clone(),
-        alarms: AlarmApi {
-            requests: engine.sender(),
-            shared: engine.shared.clone(),
-            store: std::sync::Mutex::new(api_store),
-            tokens,
-        },
-    });
+    let address = listener
+        .local_addr()
+        .map_or_else(|_| cfg.http.bind.clone(), |a| a.to_string());
+    let mut state = AppState::new(
+        model.clone(),
+        metrics.clone(),
+        AlarmApi::new(&engine, api_store, tokens),
+    )
+    .context("registering the HTTP metrics")?;
+    state.request_timeout = Duration::from_millis(cfg.http.request_timeout_ms);
+    let state = Arc::new(state);
+    let limits = crate::http::server::Limits {
+        max_connections: cfg.http.max_connections,
+        header_read_timeout: Duration::from_millis(cfg.http.header_read_timeout_ms),
+    };
+    let total = opts.shutdown_deadline;
+    // When the shutdown began: every later step takes its share of the one deadline.
+    let began = Arc::new(std::sync::OnceLock::<Instant>::new());
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let shutdown = {
+        let began = began.clone();
+        async move {
+            shutdown.await;
+            let _ = began.set(Instant::now());
+            // The notifier stops with the listener, not after the last connection.
+            let _ = stop_tx.send(true);
+        }
+    };
     let served: Result<()> = rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(&bind).await.with_context(|| {
-            format!("cannot listen on {bind}; is another daemon running? Choose another address with --bind or [http] bind")
-        })?;
-        info!(address = %bind, "HTTP listening");
-        let notifier = tokio::spawn(notifier.run(wake, stop_rx));
+        let listener = listener
+            .set_nonblocking(true)
+            .and_then(|()| tokio::net::TcpListener::from_std(listener))
+            .with_context(|| format!("cannot serve HTTP on {address}"))?;
+        info!(address = %address, max_connections = limits.max_connections, "HTTP listening");
+        let mut notifier = tokio::spawn(notifier.run(wake, stop_rx));
         let watcher = {
-            let monitor = monitor.clone();
+            let model = model.clone();
             tokio::spawn(async move {
                 let mut seen = Vec::new();
                 let mut tick = tokio::time::interval(Duration::from_millis(500));
                 loop {
                     tick.tick().await;
-                    watch_streams(&monitor, &mut seen);
+                    watch_streams(&model.streams, &mut seen);
                 }
             })
         };
-        let app = router(state);
-        let result = axum::serve(listener, app)
-            .with_graceful_shutdown(async {
-                let which = shutdown_signal().await;
-                info!(signal = which, "shutting down");
-            })
-            .await
-            .context("serving HTTP");
+        let app = router(state.clone());
+        crate::http::server::serve(
+            listener,
+            app,
+            limits,
+            state.connections.clone(),
+            shutdown,
+            total.mul_f64(HTTP_SHARE),
+        )
+        .await;
         watcher.abort();
-        let _ = stop_tx.send(true);
-        let _ = notifier.await;
-        result
+        let until = share_end(&began, total, NOTIFIER_SHARE);
+        let left = until.saturating_duration_since(Instant::now());
+        if tokio::time::timeout(left, &mut notifier).await.is_err() {
+            notifier.abort();
+            warn!("the notifier was still delivering at its share of the shutdown deadline: what it had not delivered stays in the outbox, sent at the next start");
+        }
+        Ok(())
     });
+    drop(state);
     // The runtime (and the router's state) goes first, then the publisher, then the pool,
-    // then the alarm engine once the pool's last reports are in.
-    rt.shutdown_timeout(Duration::from_secs(2));
+    // then the alarm engine once the pool's last reports are in; each within the deadline.
+    let until = share_end(&began, total, RUNTIME_SHARE);
+    rt.shutdown_timeout(until.saturating_duration_since(Instant::now()));
     if let Some(d) = demo {
         d.stop();
     }
-    let monitor = match Arc::into_inner(monitor) {
-        Some(m) => m,
-        None => {
-            warn!("the monitor is still shared at shutdown; exiting without joining its threads");
-            return served;
-        }
-    };
-    let summary = monitor.shutdown(opts.shutdown_deadline);
-    engine.stop();
+    drop(model);
+    let until = share_end(&began, total, MONITOR_SHARE);
+    let summary = monitor.shutdown(until.saturating_duration_since(Instant::now()));
+    let until = share_end(&began, total, 1.0);
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let stopper = std::thread::Builder::new()
+        .name("engine-stop".into())
+        .spawn(move || {
+            engine.stop();
+            let _ = done_tx.send(());
+        });
+    if stopper.is_ok()
+        && done_rx
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+            .is_err()
+    {
+        warn!(
+            "the alarm engine had not stopped by the shutdown deadline; its committed transitions are safe in the database"
+        );
+    }
     info!(
         windows = summary.windows,
         abandoned = summary.abandoned,
@@ -399,4 +458,28 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
         warn!("ingest: {e}");
     }
     served
+}
+
+/// Threads the HTTP runtime may block in (SQLite reads, spectra): few, so that a burst
+/// of requests queues instead of crowding the analysis threads.
+const BLOCKING_THREADS: usize = 4;
+
+/// Shares of the shutdown deadline, from the signal: the HTTP connections' grace ends
+/// at 40 %, the notifier's at 50 %, the runtime's at 60 %, the analysis pool's at 90 %,
+/// and the alarm engine has the rest.
+const HTTP_SHARE: f64 = 0.4;
+const NOTIFIER_SHARE: f64 = 0.5;
+const RUNTIME_SHARE: f64 = 0.6;
+const MONITOR_SHARE: f64 = 0.9;
+
+/// When the share `share` of the deadline `total` ends, counted from the shutdown's start
+/// (now, if it has not been marked).
+fn share_end(began: &std::sync::OnceLock<Instant>, total: Duration, share: f64) -> Instant {
+    *began.get_or_init(Instant::now) + total.mul_f64(share)
+}
+
+/// Lowers the priority of an HTTP thread below the analysis threads' (nice 10), so that a
+/// flood of requests takes the cores the analysis leaves.
+fn yield_to_analysis() {
+    let _ = rustix::process::setpriority_process(None, 10);
 }

@@ -105,8 +105,34 @@ fn show(cell: &str) -> String {
 /// [`ReadError`] naming the file: unreadable, not UTF-8, a non-numeric cell or a row of a
 /// different length (naming the line and column), or no data rows.
 pub fn read(path: &Path) -> Result<Recording, ReadError> {
+    read_within(path, &super::ReadLimits::from_env())
+}
+
+/// Most columns of a table: far more channels than any recorder has, and a bound on the
+/// per-column vectors a garbled line could make.
+pub const MAX_COLUMNS: usize = 4096;
+
+/// [`read`] within `limits`: the file's size and every line's length.
+///
+/// # Errors
+/// As [`read`], and [`ReadErrorKind::TooLarge`] for a file, a line or a row beyond the
+/// limits.
+pub fn read_within(path: &Path, limits: &super::ReadLimits) -> Result<Recording, ReadError> {
     let err = |kind| ReadError::new(path, kind);
-    let bytes = std::fs::read(path).map_err(|e| err(ReadErrorKind::Io(e)))?;
+    let bytes = limits.read_file(path).map_err(err)?;
+    // Every line's length first, before any cell is split: a line of millions of cells
+    // would otherwise become millions of columns.
+    let mut no = 0usize;
+    for line in bytes.split(|&b| b == b'\n') {
+        no += 1;
+        if line.len() > limits.max_line_bytes {
+            return Err(err(ReadErrorKind::TooLarge(format!(
+                "line {no} is {} bytes long, more than the limit of {} bytes per line",
+                line.len(),
+                limits.max_line_bytes
+            ))));
+        }
+    }
     let text = std::str::from_utf8(&bytes).map_err(|e| {
         err(ReadErrorKind::Corrupt(format!(
             "not UTF-8 text (invalid byte at offset {})",
@@ -145,6 +171,11 @@ fn parse_table(text: &str) -> Result<Table, ReadErrorKind> {
     let mut cells = Vec::new();
     sep.split(first, &mut cells);
     let ncols = cells.len();
+    if ncols > MAX_COLUMNS {
+        return Err(ReadErrorKind::TooLarge(format!(
+            "line {first_no} has {ncols} columns, more than the {MAX_COLUMNS} a table may have"
+        )));
+    }
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); ncols];
     let header = if cells.iter().all(|c| parse_num(c, dc).is_some()) {
         for (col, c) in columns.iter_mut().zip(&cells) {

@@ -276,6 +276,8 @@ struct Src<'a> {
     /// `None` for the file; `Some(o)` for the stream inflated from the compressed element
     /// whose tag is at file offset `o`.
     inflated_from: Option<usize>,
+    /// Bytes the file's compressed elements may still inflate to, in all.
+    budget: &'a std::cell::Cell<usize>,
 }
 
 impl<'a> Src<'a> {
@@ -498,11 +500,25 @@ fn parse_header(bytes: &[u8]) -> Result<bool, ReadErrorKind> {
 /// [`ReadErrorKind::Unsupported`] for v7.3 (HDF5) files. The message says which variable
 /// or element and at which byte offset.
 pub fn parse_variables(bytes: &[u8]) -> Result<Vec<MatVariable>, ReadErrorKind> {
+    parse_variables_within(bytes, &super::ReadLimits::default())
+}
+
+/// [`parse_variables`] with the compressed elements inflating to at most
+/// `limits.max_bytes` in all.
+///
+/// # Errors
+/// As [`parse_variables`], and [`ReadErrorKind::TooLarge`] beyond the limit.
+pub fn parse_variables_within(
+    bytes: &[u8],
+    limits: &super::ReadLimits,
+) -> Result<Vec<MatVariable>, ReadErrorKind> {
     let big_endian = parse_header(bytes)?;
+    let budget = std::cell::Cell::new(limits.max_bytes);
     let src = Src {
         bytes,
         big_endian,
         inflated_from: None,
+        budget: &budget,
     };
     let mut vars = Vec::new();
     parse_elements(&src, HEADER_LEN, &mut vars, 0)?;
@@ -547,6 +563,7 @@ fn parse_elements(
                         Some(o) => o,
                         None => e.tag_off,
                     }),
+                    budget: src.budget,
                 };
                 parse_elements(&inner, 0, vars, depth + 1)?;
             }
@@ -571,7 +588,7 @@ fn peek_name(src: &Src<'_>, off: usize) -> Option<String> {
     let ty = src.u32_at(off)?;
     let rest = src.bytes.get(off + 8..)?;
     match ty {
-        MI_MATRIX => peek_matrix_name(src.bytes.get(off..)?, src.big_endian),
+        MI_MATRIX => peek_matrix_name(src.bytes.get(off..)?, src.big_endian, src.budget),
         MI_COMPRESSED => {
             // Inflate the first bytes present, ignoring a stream cut short.
             let mut dec = ZlibDecoder::new(rest);
@@ -584,7 +601,7 @@ fn peek_name(src: &Src<'_>, off: usize) -> Option<String> {
                 }
             }
             buf.truncate(got);
-            peek_matrix_name(&buf, src.big_endian)
+            peek_matrix_name(&buf, src.big_endian, src.budget)
         }
         _ => None,
     }
@@ -592,11 +609,16 @@ fn peek_name(src: &Src<'_>, off: usize) -> Option<String> {
 
 /// The name of the miMATRIX element at the start of `bytes`, when flags, dimensions and
 /// name are all present.
-fn peek_matrix_name(bytes: &[u8], big_endian: bool) -> Option<String> {
+fn peek_matrix_name(
+    bytes: &[u8],
+    big_endian: bool,
+    budget: &std::cell::Cell<usize>,
+) -> Option<String> {
     let src = Src {
         bytes,
         big_endian,
         inflated_from: None,
+        budget,
     };
     if src.u32_at(0)? != MI_MATRIX {
         return None;
@@ -633,6 +655,7 @@ fn inflate(src: &Src<'_>, e: &Elem<'_>) -> Result<Vec<u8>, ReadErrorKind> {
         bytes: &head,
         big_endian: src.big_endian,
         inflated_from: None,
+        budget: src.budget,
     };
     let first = head_src.u32_at(0).unwrap_or(0);
     let (announced_unpadded, announced) = if first >> 16 != 0 {
@@ -658,6 +681,17 @@ fn inflate(src: &Src<'_>, e: &Elem<'_>) -> Result<Vec<u8>, ReadErrorKind> {
             e.data.len()
         )));
     }
+    // A bomb inflates to what it announces, within the ratio: the limit on the whole
+    // file's inflated bytes is what keeps it from the allocator.
+    let left = src.budget.get();
+    if announced > left {
+        return Err(ReadErrorKind::TooLarge(format!(
+            "{what}: its content announces {announced} bytes, beyond the {left} bytes left of \
+             the limit on inflated data ({} sets it in MiB)",
+            super::MAX_MB_ENV
+        )));
+    }
+    src.budget.set(left - announced);
     let mut out = Vec::with_capacity(announced);
     out.extend_from_slice(&head);
     (&mut dec)
@@ -1041,8 +1075,19 @@ fn decode_text(src: &Src<'_>, e: &Elem<'_>, dims: &[usize]) -> Result<String, Re
 /// [`ReadError`] naming the file: unreadable, truncated, corrupt, unsupported, or holding
 /// no signal.
 pub fn read(path: &Path) -> Result<Recording, ReadError> {
-    let bytes = std::fs::read(path).map_err(|e| ReadError::new(path, ReadErrorKind::Io(e)))?;
-    let vars = parse_variables(&bytes).map_err(|k| ReadError::new(path, k))?;
+    read_within(path, &super::ReadLimits::from_env())
+}
+
+/// [`read`] within `limits`.
+///
+/// # Errors
+/// As [`read`], and [`ReadErrorKind::TooLarge`] for a file or an inflated content beyond
+/// the limits.
+pub fn read_within(path: &Path, limits: &super::ReadLimits) -> Result<Recording, ReadError> {
+    let bytes = limits
+        .read_file(path)
+        .map_err(|k| ReadError::new(path, k))?;
+    let vars = parse_variables_within(&bytes, limits).map_err(|k| ReadError::new(path, k))?;
     to_recording(path, &vars)
 }
 

@@ -13,6 +13,74 @@ pub mod wav;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// How much memory a reader may take for one file: the bytes read or inflated from it
+/// and the length of one text line. A file beyond them is refused with a clear error,
+/// never read into an allocation the machine cannot make.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadLimits {
+    /// Most bytes of one file, and most bytes inflated from its compressed elements in
+    /// all.
+    pub max_bytes: usize,
+    /// Longest line of a text file, bytes.
+    pub max_line_bytes: usize,
+}
+
+/// The environment variable that sets [`ReadLimits::max_bytes`] in MiB.
+pub const MAX_MB_ENV: &str = "ROTORWATCH_READ_MAX_MB";
+
+impl Default for ReadLimits {
+    /// 1 GiB per file (the public data sets' largest files are tens of MB) and 1 MiB per
+    /// line (a row of a few thousand channels).
+    fn default() -> Self {
+        ReadLimits {
+            max_bytes: 1 << 30,
+            max_line_bytes: 1 << 20,
+        }
+    }
+}
+
+impl ReadLimits {
+    /// The defaults, with `max_bytes` from [`MAX_MB_ENV`] when it holds a whole number of
+    /// MiB.
+    pub fn from_env() -> ReadLimits {
+        let mut l = ReadLimits::default();
+        if let Some(mb) = std::env::var(MAX_MB_ENV)
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .filter(|mb| *mb > 0)
+        {
+            l.max_bytes = mb.saturating_mul(1 << 20);
+        }
+        l
+    }
+
+    /// Reads `path` whole when its size is within `max_bytes`.
+    ///
+    /// # Errors
+    /// [`ReadErrorKind::Io`] when it cannot be read, [`ReadErrorKind::TooLarge`] when it
+    /// is larger than the limit.
+    pub fn read_file(&self, path: &Path) -> Result<Vec<u8>, ReadErrorKind> {
+        use std::io::Read;
+        let f = std::fs::File::open(path)?;
+        let len = f.metadata()?.len();
+        if len > self.max_bytes as u64 {
+            return Err(ReadErrorKind::TooLarge(format!(
+                "the file is {len} bytes, more than the limit of {} ({MAX_MB_ENV} sets it in MiB)",
+                self.max_bytes
+            )));
+        }
+        let mut bytes = Vec::with_capacity(len as usize);
+        f.take(self.max_bytes as u64 + 1).read_to_end(&mut bytes)?;
+        if bytes.len() > self.max_bytes {
+            return Err(ReadErrorKind::TooLarge(format!(
+                "the file grew beyond the limit of {} bytes while read",
+                self.max_bytes
+            )));
+        }
+        Ok(bytes)
+    }
+}
+
 /// A value and where it came from (a variable in the file, a header field, a flag, a
 /// convention).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -139,6 +207,9 @@ pub enum ReadErrorKind {
     /// The file is valid but holds no signal to analyse.
     #[error("no signal: {0}")]
     NoSignal(String),
+    /// The file, its inflated content or one of its lines exceeds [`ReadLimits`].
+    #[error("too large: {0}")]
+    TooLarge(String),
 }
 
 impl ReadError {

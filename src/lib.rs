@@ -23,6 +23,8 @@
 //! - [`http`]: the axum API and the spectrum viewer.
 //! - [`alarms`] (`store`, `notify`, `engine`): SQLite history and outbox, webhooks and
 //!   Alertmanager, the engine thread.
+//! - [`history`]: the condition history in SQLite (trends, snapshots, retention) and its
+//!   writer thread.
 //! - [`runtime`]: wiring, the demo publisher, signals and shutdown.
 //! - [`cli`]: the subcommands of the binary.
 
@@ -32,6 +34,7 @@ pub mod cli;
 pub mod config;
 pub mod diagnosis;
 pub mod dsp;
+pub mod history;
 pub mod http;
 pub mod ingest;
 pub mod metrics;

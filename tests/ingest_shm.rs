@@ -304,6 +304,7 @@ fn c_a_publisher_killed_with_sigkill_goes_stale_and_its_successor_recovers() {
         ring_capacity: 8192,
         stale_after: Duration::from_millis(300),
         own_signals: true,
+        burst: false,
     })
     .unwrap();
     let publish = || {

@@ -486,6 +486,7 @@ pub fn check(a: &IngestCheckArgs) -> Result<ExitCode> {
         ring_capacity: 1 << 16,
         stale_after: Duration::from_millis(a.stale_after_ms.max(1)),
         own_signals: true,
+        burst: false,
     })
     .map_err(|e| match e {
         crate::ingest::stream::IngestError::Config { .. } => usage(e.to_string()),

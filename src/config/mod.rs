@@ -62,6 +62,184 @@ pub struct ServeConfig {
     /// library built for other values).
     #[serde(default)]
     pub signatures: crate::signatures::LibrarySpec,
+    /// The condition history: trends, spectrum snapshots, retention.
+    #[serde(default)]
+    pub history: HistoryConfig,
+}
+
+/// The condition history (`[history]`): what is kept of every channel and for how long.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistoryConfig {
+    /// Keep a history at all (default true).
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// The SQLite file, relative to `data_dir` unless absolute (default history.sqlite).
+    #[serde(default = "default_history_database")]
+    pub database: PathBuf,
+    /// A spectrum snapshot of each channel this often, minutes (default 10; 0: only at
+    /// alarm transitions).
+    #[serde(default = "default_snapshot_every_min")]
+    pub snapshot_every_min: f64,
+    /// Every report's indicators are kept this long, hours (default 24).
+    #[serde(default = "default_full_resolution_h")]
+    pub full_resolution_h: f64,
+    /// Older trend rows are folded into min/mean/max over buckets this wide, s (default 60).
+    #[serde(default = "default_aggregate_s")]
+    pub aggregate_s: f64,
+    /// The downsampled trend is kept this long, days (default 90).
+    #[serde(default = "default_retention_days")]
+    pub trend_days: f64,
+    /// Snapshots are kept this long, days (default 90).
+    #[serde(default = "default_retention_days")]
+    pub snapshot_days: f64,
+    /// Largest size of the file's live pages, MiB (default 10240); the oldest data goes
+    /// first beyond it.
+    #[serde(default = "default_history_max_mb")]
+    pub max_mb: u64,
+    /// Points of each snapshot spectrum, peak-held (default 1024).
+    #[serde(default = "default_snapshot_points")]
+    pub snapshot_points: usize,
+    /// Samples of each snapshot waveform, the newest of the window (default 4096).
+    #[serde(default = "default_waveform_samples")]
+    pub waveform_samples: usize,
+    /// Retention (folding, age, size) runs this often, s (default 60).
+    #[serde(default = "default_retention_every_s")]
+    pub retention_every_s: f64,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_history_database() -> PathBuf {
+    PathBuf::from("history.sqlite")
+}
+fn default_snapshot_every_min() -> f64 {
+    10.0
+}
+fn default_full_resolution_h() -> f64 {
+    24.0
+}
+fn default_aggregate_s() -> f64 {
+    60.0
+}
+fn default_retention_days() -> f64 {
+    90.0
+}
+fn default_history_max_mb() -> u64 {
+    10_240
+}
+fn default_snapshot_points() -> usize {
+    1024
+}
+fn default_waveform_samples() -> usize {
+    4096
+}
+fn default_retention_every_s() -> f64 {
+    60.0
+}
+
+impl Default for HistoryConfig {
+    fn default() -> Self {
+        HistoryConfig {
+            enabled: true,
+            database: default_history_database(),
+            snapshot_every_min: default_snapshot_every_min(),
+            full_resolution_h: default_full_resolution_h(),
+            aggregate_s: default_aggregate_s(),
+            trend_days: default_retention_days(),
+            snapshot_days: default_retention_days(),
+            max_mb: default_history_max_mb(),
+            snapshot_points: default_snapshot_points(),
+            waveform_samples: default_waveform_samples(),
+            retention_every_s: default_retention_every_s(),
+        }
+    }
+}
+
+impl HistoryConfig {
+    /// Every problem of the table, with key paths under `history.`.
+    pub fn validate(&self) -> Vec<Problem> {
+        let mut out = Vec::new();
+        let mut bad = |k: &str, message: String| {
+            out.push(Problem {
+                path: format!("history.{k}"),
+                message,
+            })
+        };
+        if self.database.as_os_str().is_empty() {
+            bad("database", "must not be empty".into());
+        }
+        let finite = |v: f64| v.is_finite() && v >= 0.0;
+        if !finite(self.snapshot_every_min) || self.snapshot_every_min > 100_000.0 {
+            bad(
+                "snapshot_every_min",
+                format!(
+                    "{}; must be 0 (only at transitions) or a positive number of minutes",
+                    self.snapshot_every_min
+                ),
+            );
+        }
+        if !(finite(self.full_resolution_h) && self.full_resolution_h <= 24.0 * 3660.0) {
+            bad(
+                "full_resolution_h",
+                format!(
+                    "{}; must be a number of hours from 0",
+                    self.full_resolution_h
+                ),
+            );
+        }
+        if !(self.aggregate_s.is_finite() && (1.0..=86_400.0).contains(&self.aggregate_s)) {
+            bad(
+                "aggregate_s",
+                format!("{}; must be from 1 to 86400 s", self.aggregate_s),
+            );
+        }
+        for (k, v) in [
+            ("trend_days", self.trend_days),
+            ("snapshot_days", self.snapshot_days),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 3660.0) {
+                bad(k, format!("{v}; must be in (0, 3660] days"));
+            }
+        }
+        if self.trend_days * 24.0 < self.full_resolution_h {
+            bad(
+                "trend_days",
+                format!(
+                    "{} days is shorter than full_resolution_h ({} h)",
+                    self.trend_days, self.full_resolution_h
+                ),
+            );
+        }
+        if self.max_mb == 0 || self.max_mb > 16 * 1024 * 1024 {
+            bad(
+                "max_mb",
+                format!("{}; must be from 1 to 16777216 MiB", self.max_mb),
+            );
+        }
+        if !(16..=65_536).contains(&self.snapshot_points) {
+            bad(
+                "snapshot_points",
+                format!("{}; must be from 16 to 65536", self.snapshot_points),
+            );
+        }
+        if self.waveform_samples > 1 << 20 {
+            bad(
+                "waveform_samples",
+                format!("{}; at most 1048576", self.waveform_samples),
+            );
+        }
+        if !(self.retention_every_s.is_finite()
+            && (0.1..=86_400.0).contains(&self.retention_every_s))
+        {
+            bad(
+                "retention_every_s",
+                format!("{}; must be from 0.1 to 86400 s", self.retention_every_s),
+            );
+        }
+        out
+    }
 }
 
 /// Alarms: rules, the database, the sinks and the API tokens.
@@ -286,9 +464,48 @@ pub struct StreamConfig {
     /// Largest samples per channel in one frame (default 65536).
     #[serde(default = "default_max_frame")]
     pub max_frame_samples: u32,
-    /// A stream with no good frame for this long is stale, ms (default 2000).
+    /// A stream with no good frame for this long is stale, ms (default 2000); a burst
+    /// stream is stale when no frame came for two burst periods and this.
     #[serde(default = "default_stale_ms")]
     pub stale_after_ms: u64,
+    /// `continuous` (default: windows cut from a ring every hop) or `burst` (each burst
+    /// of the sensor analysed whole, as one block; see the frame ABI's burst flags).
+    #[serde(default)]
+    pub mode: StreamMode,
+    /// A burst stream's period, s: how often a burst comes (required with `mode = "burst"`).
+    #[serde(default)]
+    pub burst_period_s: Option<f64>,
+    /// Largest burst kept whole, samples per channel (default 262144); a longer burst is
+    /// analysed over its newest this many samples.
+    #[serde(default = "default_max_burst")]
+    pub max_burst_samples: u32,
+}
+
+/// How a stream's samples come.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StreamMode {
+    /// Without a break; windows are cut from the ring every hop.
+    #[default]
+    Continuous,
+    /// In bursts every `burst_period_s`; each burst is one block.
+    Burst,
+}
+
+fn default_max_burst() -> u32 {
+    262_144
+}
+
+impl StreamConfig {
+    /// The time without frames after which the stream is stale, ms.
+    pub fn stale_after_ms(&self) -> u64 {
+        match (self.mode, self.burst_period_s) {
+            (StreamMode::Burst, Some(p)) if p.is_finite() && p > 0.0 => self
+                .stale_after_ms
+                .saturating_add((2000.0 * p).min(1e15) as u64),
+            _ => self.stale_after_ms,
+        }
+    }
 }
 
 fn default_max_frame() -> u32 {
@@ -473,6 +690,9 @@ impl ServeConfig {
                 sample_rate_hz: Some(25_600.0),
                 max_frame_samples: 4096,
                 stale_after_ms: default_stale_ms(),
+                mode: StreamMode::Continuous,
+                burst_period_s: None,
+                max_burst_samples: default_max_burst(),
             }],
             channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
             alarms: AlarmsConfig::default(),
@@ -483,6 +703,7 @@ impl ServeConfig {
                 rpm_step: 60.0,
                 ..crate::signatures::LibrarySpec::default()
             },
+            history: HistoryConfig::default(),
         }
     }
 
@@ -599,6 +820,27 @@ impl ServeConfig {
             }
             if s.stale_after_ms == 0 {
                 bad(p("stale_after_ms"), "must be at least 1 ms".into());
+            }
+            match (s.mode, s.burst_period_s) {
+                (StreamMode::Burst, None) => bad(
+                    p("burst_period_s"),
+                    "a burst stream needs its period, s (how often a burst comes)".into(),
+                ),
+                (_, Some(v)) if !(v.is_finite() && v > 0.0 && v <= 86_400.0 * 31.0) => bad(
+                    p("burst_period_s"),
+                    format!("{v}; must be a positive number of seconds, at most 31 days"),
+                ),
+                (StreamMode::Continuous, Some(_)) => bad(
+                    p("burst_period_s"),
+                    "only a burst stream (mode = \"burst\") has a period".into(),
+                ),
+                _ => {}
+            }
+            if !(64..=1 << 24).contains(&s.max_burst_samples) {
+                bad(
+                    p("max_burst_samples"),
+                    format!("{}; must be from 64 to 16777216", s.max_burst_samples),
+                );
             }
             if !self.channels.iter().any(|c| c.stream == s.name) {
                 bad(p("name"), format!("no channel reads stream {:?}", s.name));
@@ -723,6 +965,9 @@ impl ServeConfig {
         for problem in self.signatures.validate("signatures.") {
             let (path, message) = problem.split_once(": ").unwrap_or(("signatures", &problem));
             bad(path.to_string(), message.to_string());
+        }
+        for problem in self.history.validate() {
+            bad(problem.path, problem.message);
         }
         let al = &self.alarms;
         if al.database.as_os_str().is_empty() {

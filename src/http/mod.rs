@@ -5,6 +5,8 @@
 //! that fits: 404 for an unknown channel or path, 400 for a bad query parameter, 404
 //! `no_data` for a channel that has no analysed window yet.
 
+pub mod history;
+
 use crate::alarms::engine::{AlarmShared, Request};
 use crate::alarms::notify::{now_ms, parse_rfc3339};
 use crate::alarms::rules::Level;

@@ -3,6 +3,28 @@
 //! configuration, the sequence tracker (gaps, restarts) and the per-channel ring buffers the
 //! planar payload is de-interleaved into.
 //!
+//! ## Burst streams
+//!
+//! A sensor that sends a short record every few seconds or minutes (a burst) instead of a
+//! continuous stream marks its frames with two more `flags` bits and a burst id, all in
+//! bits that version 1 leaves unused, so that a continuous publisher's frames (flags 0 or
+//! 1) mean what they always meant and a reader that ignores the new bits still reads
+//! every sample:
+//!
+//! - bit 1, [`FLAG_BURST_START`]: this frame opens a burst (its first sample is the
+//!   burst's first);
+//! - bit 2, [`FLAG_BURST_END`]: this frame closes it (a burst of one frame sets both);
+//! - bits 8 to 31, the burst id ([`FrameHeader::burst_id`]): any number the publisher
+//!   likes, the same in every frame of a burst (a counter modulo 2²⁴ is usual).
+//!
+//! `seq` still counts frames (+1 per frame, the silence between bursts is no gap), and
+//! `first_sample_index` still counts the samples published, so it does not jump over the
+//! silence; `timestamp_ns` gives the burst's real time. A stream configured as a burst
+//! stream (`mode = "burst"`) analyses each burst whole, as one block, whatever its length.
+//! A burst ends at its end flag, at the next burst's start flag, or when the stream falls
+//! silent for [`BURST_IDLE_MS`]; a frame without either flag outside a burst is a burst by
+//! itself.
+//!
 //! Everything here is pure and allocation-free on the hot path: the checks return a small
 //! `Copy` [`Reject`] and the caller counts. The only foreign name is iceoryx2's
 //! `ZeroCopySend` derive, which marks the header as safe to place in shared memory.
@@ -14,6 +36,21 @@ pub const FRAME_ABI_VERSION: u32 = 1;
 
 /// `flags` bit 0: `shaft_speed_hz` holds a tachometer reading.
 pub const FLAG_SHAFT_SPEED_VALID: u32 = 1;
+
+/// `flags` bit 1: the frame opens a burst.
+pub const FLAG_BURST_START: u32 = 1 << 1;
+
+/// `flags` bit 2: the frame closes a burst.
+pub const FLAG_BURST_END: u32 = 1 << 2;
+
+/// The burst id's place in `flags`: bits 8 to 31.
+pub const BURST_ID_SHIFT: u32 = 8;
+
+/// Largest burst id (24 bits).
+pub const BURST_ID_MAX: u32 = (1 << 24) - 1;
+
+/// An open burst with no frame for this long is over, ms.
+pub const BURST_IDLE_MS: u64 = 500;
 
 /// The iceoryx2 type name of the header; publishers in other languages must register their
 /// user header under the same name (and the payload as `f32`).
@@ -31,7 +68,9 @@ pub struct FrameHeader {
     pub channel_count: u32,
     /// Samples of each channel in this frame.
     pub samples_per_channel: u32,
-    /// Bit 0 ([`FLAG_SHAFT_SPEED_VALID`]): `shaft_speed_hz` is valid.
+    /// Bit 0 ([`FLAG_SHAFT_SPEED_VALID`]): `shaft_speed_hz` is valid. Bits 1 and 2
+    /// ([`FLAG_BURST_START`], [`FLAG_BURST_END`]) and bits 8 to 31 (the burst id): see
+    /// the module documentation. Other bits are reserved, written 0 and ignored.
     pub flags: u32,
     /// Sample rate, Hz.
     pub sample_rate_hz: f64,
@@ -46,6 +85,24 @@ pub struct FrameHeader {
 }
 
 impl FrameHeader {
+    /// The burst id of the frame (bits 8 to 31 of `flags`).
+    pub fn burst_id(&self) -> u32 {
+        self.flags >> BURST_ID_SHIFT
+    }
+
+    /// `flags` for a burst frame: `start` and `end` bits and the burst id (taken modulo
+    /// 2²⁴), or'ed with the other bits of `base`.
+    pub fn burst_flags(base: u32, start: bool, end: bool, id: u32) -> u32 {
+        let mut f = base & 1;
+        if start {
+            f |= FLAG_BURST_START;
+        }
+        if end {
+            f |= FLAG_BURST_END;
+        }
+        f | ((id & BURST_ID_MAX) << BURST_ID_SHIFT)
+    }
+
     /// The shaft speed when the header carries a valid one.
     pub fn shaft_speed_hz(&self) -> Option<f64> {
         (self.flags & FLAG_SHAFT_SPEED_VALID != 0 && self.shaft_speed_hz.is_finite())
@@ -300,6 +357,26 @@ impl ChannelRing {
     }
 }
 
+impl ChannelRing {
+    /// Copies the `out.len()` samples that end just before stream index `end` into `out`;
+    /// returns the stream index of `out[0]`, or `None` when the ring no longer (or not
+    /// yet) holds all of them.
+    pub fn copy_ending_at(&self, end: u64, out: &mut [f32]) -> Option<u64> {
+        let cap = self.buf.len();
+        let n = out.len() as u64;
+        if end > self.written || n > end || end - n < self.written.saturating_sub(cap as u64) {
+            return None;
+        }
+        let first_index = end - n;
+        let start = (first_index % cap as u64) as usize;
+        let first = out.len().min(cap - start);
+        out[..first].copy_from_slice(&self.buf[start..start + first]);
+        let rest = out.len() - first;
+        out[first..].copy_from_slice(&self.buf[..rest]);
+        Some(first_index)
+    }
+}
+
 /// De-interleaves a validated planar payload into one ring per channel, scaling channel `c`
 /// by `scale[c]` (to m/s²).
 ///
@@ -500,6 +577,40 @@ mod tests {
         assert_eq!(r.copy_latest(&mut all), Some(14));
         assert_eq!(all, [1.0; 5]);
         assert_eq!(r.copy_latest(&mut [0.0; 6]), None);
+    }
+
+    #[test]
+    fn a_ring_copies_a_range_while_it_holds_it() {
+        let mut r = ChannelRing::new(6);
+        r.push_scaled(&[1.0, 2.0, 3.0, 4.0], 1.0);
+        let mut out = [0.0; 2];
+        assert_eq!(r.copy_ending_at(3, &mut out), Some(1));
+        assert_eq!(out, [2.0, 3.0]);
+        assert_eq!(r.copy_ending_at(5, &mut out), None, "not yet written");
+        r.push_scaled(&[5.0, 6.0, 7.0, 8.0], 1.0);
+        assert_eq!(r.copy_ending_at(8, &mut out), Some(6));
+        assert_eq!(out, [7.0, 8.0]);
+        assert_eq!(
+            r.copy_ending_at(3, &mut out),
+            Some(1).filter(|_| false),
+            "overwritten"
+        );
+        let mut six = [0.0; 6];
+        assert_eq!(r.copy_ending_at(8, &mut six), Some(2));
+        assert_eq!(six, [3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+    }
+
+    #[test]
+    fn burst_flags_round_trip_and_leave_the_speed_bit() {
+        let f = FrameHeader::burst_flags(FLAG_SHAFT_SPEED_VALID, true, false, 0x0123_4567);
+        assert_eq!(f & FLAG_SHAFT_SPEED_VALID, FLAG_SHAFT_SPEED_VALID);
+        assert_eq!(f & FLAG_BURST_START, FLAG_BURST_START);
+        assert_eq!(f & FLAG_BURST_END, 0);
+        let h = FrameHeader {
+            flags: f,
+            ..FrameHeader::default()
+        };
+        assert_eq!(h.burst_id(), 0x23_4567, "taken modulo 2^24");
     }
 
     #[test]

@@ -31,6 +31,9 @@ pub struct IngestConfig {
     /// True: iceoryx2 catches SIGINT/SIGTERM and the thread ends on them (a command-line
     /// tool); false: the caller handles signals and calls [`Ingest::stop`] (the daemon).
     pub own_signals: bool,
+    /// A burst stream: a frame without burst flags outside a burst is a burst by itself
+    /// (the flags are followed on every stream; see the frame module).
+    pub burst: bool,
 }
 
 /// Counters of one stream, updated by the ingest thread, read by anyone.
@@ -64,6 +67,15 @@ pub struct IngestStats {
     pub receive_errors: AtomicU64,
     /// When the last good frame arrived, nanoseconds of [`monotonic_ns`] (0: none yet).
     pub last_frame_at_ns: AtomicU64,
+    /// Bursts completed (stored before `burst_end` and `burst_len` are read: load it
+    /// with `Acquire`).
+    pub bursts: AtomicU64,
+    /// Stream sample index just past the last completed burst.
+    pub burst_end: AtomicU64,
+    /// Samples per channel of the last completed burst.
+    pub burst_len: AtomicU64,
+    /// Burst id of the last completed burst.
+    pub burst_id: AtomicU64,
 }
 
 /// Nanoseconds since the first call in this process, on the monotonic clock: the time
@@ -282,6 +294,13 @@ impl Ingest {
         self.stats.snapshot(&self.stream)
     }
 
+    /// Copies the `out.len()` samples (m/s²) of `channel` that end just before stream index
+    /// `end`; `None` when the ring no longer holds them all.
+    pub fn copy_ending_at(&self, channel: usize, end: u64, out: &mut [f32]) -> Option<u64> {
+        let rings = self.rings.lock().unwrap_or_else(|p| p.into_inner());
+        rings.get(channel)?.copy_ending_at(end, out)
+    }
+
     /// Copies the newest `out.len()` samples (m/s²) of `channel`; returns the stream sample
     /// index of `out[0]` counted over accepted frames, or `None` when the ring does not hold
     /// that many or there is no such channel.
@@ -328,9 +347,47 @@ struct State<'a> {
     seq: SeqTracker,
     rate_hz: Option<f64>,
     last_good: Instant,
+    /// The burst being received: its first stream sample index and id.
+    open_burst: Option<(u64, u32)>,
 }
 
 impl State<'_> {
+    /// Ends the open burst just before stream index `end`.
+    fn close_burst(&mut self, end: u64) {
+        let s = self.stats;
+        if let Some((start, id)) = self.open_burst.take()
+            && end > start
+        {
+            s.burst_end.store(end, Ordering::Relaxed);
+            s.burst_len.store(end - start, Ordering::Relaxed);
+            s.burst_id.store(u64::from(id), Ordering::Relaxed);
+            s.bursts.fetch_add(1, Ordering::Release);
+        }
+    }
+
+    /// Follows the burst flags of an accepted frame of `n` samples that starts at stream
+    /// index `before`.
+    fn track_burst(&mut self, h: &FrameHeader, before: u64, n: u64) {
+        use super::frame::{FLAG_BURST_END, FLAG_BURST_START};
+        let (start, end) = (
+            h.flags & FLAG_BURST_START != 0,
+            h.flags & FLAG_BURST_END != 0,
+        );
+        let mut lone = false;
+        if start {
+            self.close_burst(before);
+            self.open_burst = Some((before, h.burst_id()));
+        } else if self.open_burst.is_none() && (end || self.cfg.burst) {
+            // An end without its start (the start frame was lost or rejected), or a frame of
+            // a burst stream whose publisher sets no flags: a burst from here.
+            self.open_burst = Some((before, h.burst_id()));
+            lone = !end;
+        }
+        if end || lone {
+            self.close_burst(before + n);
+        }
+    }
+
     fn reject(&self, r: Reject) {
         self.stats.rejected[r.index()].fetch_add(1, Ordering::Relaxed);
     }
@@ -375,8 +432,10 @@ impl State<'_> {
             s.shaft_speed_bits.store(v.to_bits(), Ordering::Relaxed);
         }
         s.last_seq.store(h.seq, Ordering::Relaxed);
-        s.samples_per_channel
+        let before = s
+            .samples_per_channel
             .fetch_add(u64::from(h.samples_per_channel), Ordering::Relaxed);
+        self.track_burst(h, before, u64::from(h.samples_per_channel));
         s.frames.fetch_add(1, Ordering::Relaxed);
         s.last_frame_at_ns.store(monotonic_ns(), Ordering::Release);
         self.last_good = Instant::now();
@@ -451,6 +510,7 @@ fn run(
         seq: SeqTracker::new(),
         rate_hz: cfg.spec.sample_rate_hz,
         last_good: Instant::now(),
+        open_burst: None,
     };
     while !stop.load(Ordering::Relaxed) {
         let r = ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, tick);
@@ -465,6 +525,11 @@ fn run(
                     break;
                 }
             }
+        }
+        if st.open_burst.is_some()
+            && st.last_good.elapsed() >= Duration::from_millis(super::frame::BURST_IDLE_MS)
+        {
+            st.close_burst(stats.samples_per_channel.load(Ordering::Relaxed));
         }
         if st.check_stale() {
             // A publisher killed with -9 leaves its resources behind; free them so that
@@ -503,6 +568,7 @@ mod tests {
             ring_capacity: 4096,
             stale_after: Duration::from_secs(1),
             own_signals: true,
+            burst: false,
         }
     }
 

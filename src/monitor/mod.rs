@@ -51,6 +51,16 @@ pub const LATE_NS: u64 = 20_000_000;
 /// (`analysis.kurtogram_every` windows each); then it is made whatever the queue.
 pub const MAX_DEFER: u32 = 4;
 
+/// The ring of a stream: a window and a frame, or for a burst stream its longest burst
+/// and a frame if that is more.
+fn burst_ring(window: usize, s: &crate::config::StreamConfig) -> usize {
+    let keep = match s.mode {
+        crate::config::StreamMode::Burst => window.max(s.max_burst_samples as usize),
+        crate::config::StreamMode::Continuous => window,
+    };
+    keep + s.max_frame_samples as usize
+}
+
 /// Why a due window was not analysed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Skip {
@@ -147,6 +157,15 @@ pub struct StreamHandle {
     /// Its counters.
     pub stats: Arc<IngestStats>,
     ingest: Arc<Ingest>,
+}
+
+impl StreamHandle {
+    /// Copies the newest `out.len()` samples of channel `index` of the stream (m/s²) into
+    /// `out`; returns the stream sample index of `out[0]`, or `None` while the ring holds
+    /// fewer.
+    pub fn copy_latest(&self, index: usize, out: &mut [f32]) -> Option<u64> {
+        self.ingest.copy_latest(index, out)
+    }
 }
 
 /// Where reports go besides the latest-state store.
@@ -304,9 +323,10 @@ impl Monitor {
                     max_samples_per_channel: s.max_frame_samples,
                 },
                 scale_to_mps2: scale,
-                ring_capacity: window + s.max_frame_samples as usize,
-                stale_after: Duration::from_millis(s.stale_after_ms),
+                ring_capacity: burst_ring(window, s),
+                stale_after: Duration::from_millis(s.stale_after_ms()),
                 own_signals: false,
+                burst: s.mode == crate::config::StreamMode::Burst,
             })?;
             streams.push(StreamHandle {
                 name: s.name.clone(),

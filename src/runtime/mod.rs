@@ -194,6 +194,32 @@ async fn shutdown_signal() -> &'static str {
     }
 }
 
+/// Opens the condition history of `cfg` (when `[history] enabled`), with its metrics.
+///
+/// # Errors
+/// When the history database cannot be opened.
+pub fn open_history(
+    cfg: &ServeConfig,
+    metrics: &Metrics,
+) -> Result<(
+    Option<crate::history::History>,
+    Option<Arc<crate::history::live::HistorySink>>,
+)> {
+    use crate::history::{History, HistoryOptions, history_path, live};
+    if !cfg.history.enabled {
+        return Ok((None, None));
+    }
+    let path = history_path(cfg);
+    let h = History::open(&path, HistoryOptions::from_config(&cfg.history))
+        .context("opening the history database (set data_dir or [history] database)")?;
+    let _ = metrics
+        .registry
+        .register(Box::new(live::HistoryMetrics::new(h.stats())));
+    let sink = h.writer().map(|w| Arc::new(live::HistorySink::new(w)));
+    info!(database = %path.display(), "history open");
+    Ok((Some(h), sink))
+}
+
 /// Runs the daemon until SIGINT or SIGTERM.
 ///
 /// # Errors
@@ -269,8 +295,16 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
             .map(|(i, c)| (c.id.clone(), i))
             .collect(),
     });
-    let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
+    let (history, history_sink) = open_history(cfg, &metrics)?;
+    let tee = Arc::new(crate::history::live::Tee(
+        sink.clone(),
+        history_sink.clone(),
+    ));
+    let monitor = Monitor::start(cfg, &catalogue, tee).context("starting the monitor")?;
     metrics.register_monitor(&monitor);
+    if let Some(h) = &history_sink {
+        h.attach(&monitor.streams, &monitor.channels);
+    }
     match &*monitor.library.current() {
         Ok(lib) => info!(
             library = %lib.path().display(),
@@ -282,6 +316,7 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     let wake = Arc::new(tokio::sync::Notify::new());
     let engine = {
         let m = metrics.clone();
+        let h = history_sink.clone();
         AlarmEngine::start(
             engine_store,
             cfg.alarms.rules(),
@@ -292,7 +327,12 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
                 alertmanager_lease: alertmanager.as_ref().map(|a| 4 * a.resend),
                 wake: wake.clone(),
             },
-            Arc::new(move |v, t| m.on_alarm(v, t)),
+            Arc::new(move |v, t| {
+                m.on_alarm(v, t);
+                if let Some(h) = &h {
+                    h.on_alarm(v, t);
+                }
+            }),
         )
         .context("starting the alarm engine")?
     };
@@ -361,7 +401,15 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
                 }
             })
         };
-        let app = router(state);
+        let app = match &history {
+            Some(h) => router(state).merge(crate::http::history::router(
+                crate::http::history::HistoryApi {
+                    path: h.path().to_path_buf(),
+                    channels: Arc::new(cfg.channels.iter().map(|c| c.id.clone()).collect()),
+                },
+            )),
+            None => router(state),
+        };
         let result = axum::serve(listener, app)
             .with_graceful_shutdown(async {
                 let which = shutdown_signal().await;
@@ -389,6 +437,9 @@ pub fn serve(opts: ServeOptions) -> Result<()> {
     };
     let summary = monitor.shutdown(opts.shutdown_deadline);
     engine.stop();
+    if let Some(h) = history {
+        h.close();
+    }
     info!(
         windows = summary.windows,
         abandoned = summary.abandoned,

@@ -149,6 +149,32 @@ async fn shutdown_signal() -> &'static str {
     }
 }
 
+/// Opens the condition history of `cfg` (when `[history] enabled`), with its metrics.
+///
+/// # Errors
+/// When the history database cannot be opened.
+pub fn open_history(
+    cfg: &ServeConfig,
+    metrics: &Metrics,
+) -> Result<(
+    Option<crate::history::History>,
+    Option<Arc<crate::history::live::HistorySink>>,
+)> {
+    use crate::history::{History, HistoryOptions, history_path, live};
+    if !cfg.history.enabled {
+        return Ok((None, None));
+    }
+    let path = history_path(cfg);
+    let h = History::open(&path, HistoryOptions::from_config(&cfg.history))
+        .context("opening the history database (set data_dir or [history] database)")?;
+    let _ = metrics
+        .registry
+        .register(Box::new(live::HistoryMetrics::new(h.stats())));
+    let sink = h.writer().map(|w| Arc::new(live::HistorySink::new(w)));
+    info!(database = %path.display(), "history open");
+    Ok((Some(h), sink))
+}
+
 /// Runs the daemon on `[http] bind` until SIGINT or SIGTERM.
 ///
 /// # Errors
@@ -232,7 +258,15 @@ pub fn run(
             .map(|(i, c)| (c.id.clone(), i))
             .collect(),
     });
-    let monitor = Monitor::start(cfg, &catalogue, sink.clone()).context("starting the monitor")?;
+    let (history, history_sink) = open_history(cfg, &metrics)?;
+    let tee = Arc::new(crate::history::live::Tee(
+        sink.clone(),
+        history_sink.clone(),
+    ));
+    let monitor = Monitor::start(cfg, &catalogue, tee).context("starting the monitor")?;
+    if let Some(h) = &history_sink {
+        h.attach(&monitor.streams, &monitor.channels);
+    }
     let model = monitor.read_model();
     metrics.register_monitor(&model);
     metrics.register_alarms(&monitor.channels, &cfg.alarms.rules());
@@ -257,6 +291,7 @@ pub fn run(
     let wake = Arc::new(tokio::sync::Notify::new());
     let engine = {
         let m = metrics.clone();
+        let h = history_sink.clone();
         AlarmEngine::start(
             engine_store,
             cfg.alarms.rules(),
@@ -272,7 +307,12 @@ pub fn run(
                     notifications: cfg.alarms.retain_notifications,
                 },
             },
-            Arc::new(move |v, t| m.on_alarm(v, t)),
+            Arc::new(move |v, t| {
+                m.on_alarm(v, t);
+                if let Some(h) = &h {
+                    h.on_alarm(v, t);
+                }
+            }),
         )
         .context("starting the alarm engine")?
     };
@@ -347,6 +387,12 @@ pub fn run(
             let _ = stop_tx.send(true);
         }
     };
+    let history_api = history
+        .as_ref()
+        .map(|h| crate::http::history::HistoryApi {
+            path: h.path().to_path_buf(),
+            channels: Arc::new(cfg.channels.iter().map(|c| c.id.clone()).collect()),
+        });
     let served: Result<()> = rt.block_on(async {
         let listener = listener
             .set_nonblocking(true)
@@ -365,7 +411,10 @@ pub fn run(
                 }
             })
         };
-        let app = router(state.clone());
+        let app = match history_api {
+            Some(api) => router(state.clone()).merge(crate::http::history::router(api)),
+            None => router(state.clone()),
+        };
         crate::http::server::serve(
             listener,
             app,
@@ -411,6 +460,9 @@ pub fn run(
         warn!(
             "the alarm engine had not stopped by the shutdown deadline; its committed transitions are safe in the database"
         );
+    }
+    if let Some(h) = history {
+        h.close();
     }
     info!(
         windows = summary.windows,

@@ -121,6 +121,102 @@ pub struct Outlets {
     pub wake: Arc<tokio::sync::Notify>,
 }
 
+/// The engine's clock for what no window dates (start, acknowledgements, ticks of a
+/// stale stream), ms since the epoch. A transition caused by a window carries the
+/// window's own time, so that a replay dates it by the recording.
+pub type Clock = Arc<dyn Fn() -> i64 + Send + Sync>;
+
+/// Restores the alarms from `store` into an engine that has not started.
+fn build(
+    store: Store,
+    specs: Vec<RuleSpec>,
+    channels: Arc<Vec<Arc<Channel>>>,
+    streams: Vec<Arc<IngestStats>>,
+    outlets: Outlets,
+    hook: TransitionHook,
+    clock: Clock,
+) -> Result<Engine, StoreError> {
+    let Outlets {
+        sinks,
+        alertmanager_lease,
+        wake,
+    } = outlets;
+    let now = clock();
+    let stored = store.alarms()?;
+    let mut slots = Vec::new();
+    for (ci, c) in channels.iter().enumerate() {
+        for spec in specs.iter().filter(|s| s.applies_to(&c.id)) {
+            let id = store.ensure_alarm(&c.id, &spec.name, now)?;
+            let prior = stored.iter().find(|a| a.id == id);
+            let level = prior
+                .and_then(|a| Level::parse(&a.level))
+                .unwrap_or_default();
+            let acked = prior.is_some_and(|a| a.acked);
+            slots.push(Slot {
+                channel: ci,
+                rule: Rule::new(spec.clone()),
+                state: AlarmState::at(level, acked),
+                view: AlarmView {
+                    id,
+                    channel: c.id.clone(),
+                    machine: c.machine.clone(),
+                    bearing: c.bearing_name.clone(),
+                    rule: spec.name.clone(),
+                    level,
+                    acked,
+                    latch: spec.latch,
+                    since_ms: prior.map_or(now, |a| a.since_ms),
+                    message: if level == Level::Ok {
+                        String::new()
+                    } else {
+                        "restored from the alarm database".into()
+                    },
+                },
+            });
+        }
+    }
+    let restored = slots.iter().filter(|s| s.state.level != Level::Ok).count();
+    info!(alarms = slots.len(), active = restored, "alarms restored");
+    let shared = Arc::new(AlarmShared::default());
+    *shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
+        slots.iter().map(|s| s.view.clone()).collect();
+    for s in &slots {
+        hook(&s.view, false);
+    }
+    let mut engine = Engine {
+        store,
+        slots,
+        rejected_seen: vec![0; channels.len()],
+        channels,
+        streams,
+        sinks,
+        lease: alertmanager_lease,
+        wake,
+        hook,
+        shared,
+        pending: Vec::new(),
+        index: HashMap::new(),
+        by_channel: Vec::new(),
+        started: Instant::now(),
+        clock,
+    };
+    engine.index = engine
+        .channels
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (c.id.clone(), i))
+        .collect();
+    engine.by_channel = (0..engine.channels.len())
+        .map(|ci| {
+            let mine = |s: &Slot| s.channel == ci;
+            let start = engine.slots.iter().position(mine).unwrap_or(0);
+            let len = engine.slots[start..].iter().take_while(|s| mine(s)).count();
+            start..start + len
+        })
+        .collect();
+    Ok(engine)
+}
+
 impl AlarmEngine {
     /// Restores the alarms from `store` and starts the thread.
     ///
@@ -134,84 +230,17 @@ impl AlarmEngine {
         outlets: Outlets,
         hook: TransitionHook,
     ) -> Result<AlarmEngine, StoreError> {
-        let Outlets {
-            sinks,
-            alertmanager_lease,
-            wake,
-        } = outlets;
-        let now = now_ms();
-        let stored = store.alarms()?;
-        let mut slots = Vec::new();
-        for (ci, c) in channels.iter().enumerate() {
-            for spec in specs.iter().filter(|s| s.applies_to(&c.id)) {
-                let id = store.ensure_alarm(&c.id, &spec.name, now)?;
-                let prior = stored.iter().find(|a| a.id == id);
-                let level = prior
-                    .and_then(|a| Level::parse(&a.level))
-                    .unwrap_or_default();
-                let acked = prior.is_some_and(|a| a.acked);
-                slots.push(Slot {
-                    channel: ci,
-                    rule: Rule::new(spec.clone()),
-                    state: AlarmState::at(level, acked),
-                    view: AlarmView {
-                        id,
-                        channel: c.id.clone(),
-                        machine: c.machine.clone(),
-                        bearing: c.bearing_name.clone(),
-                        rule: spec.name.clone(),
-                        level,
-                        acked,
-                        latch: spec.latch,
-                        since_ms: prior.map_or(now, |a| a.since_ms),
-                        message: if level == Level::Ok {
-                            String::new()
-                        } else {
-                            "restored from the alarm database".into()
-                        },
-                    },
-                });
-            }
-        }
-        let restored = slots.iter().filter(|s| s.state.level != Level::Ok).count();
-        info!(alarms = slots.len(), active = restored, "alarms restored");
-        let shared = Arc::new(AlarmShared::default());
-        *shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
-            slots.iter().map(|s| s.view.clone()).collect();
-        for s in &slots {
-            hook(&s.view, false);
-        }
-        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
-        let mut engine = Engine {
+        let mut engine = build(
             store,
-            slots,
+            specs,
             channels,
             streams,
-            sinks,
-            lease: alertmanager_lease,
-            wake,
+            outlets,
             hook,
-            shared: shared.clone(),
-            rejected_seen: Vec::new(),
-            pending: Vec::new(),
-            index: HashMap::new(),
-            by_channel: Vec::new(),
-            started: Instant::now(),
-        };
-        engine.index = engine
-            .channels
-            .iter()
-            .enumerate()
-            .map(|(i, c)| (c.id.clone(), i))
-            .collect();
-        engine.by_channel = (0..engine.channels.len())
-            .map(|ci| {
-                let mine = |s: &Slot| s.channel == ci;
-                let start = engine.slots.iter().position(mine).unwrap_or(0);
-                let len = engine.slots[start..].iter().take_while(|s| mine(s)).count();
-                start..start + len
-            })
-            .collect();
+            Arc::new(now_ms),
+        )?;
+        let shared = engine.shared.clone();
+        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
         let thread = std::thread::Builder::new()
             .name("alarms".into())
             .spawn(move || engine.run(&rx))
@@ -297,6 +326,8 @@ struct Engine {
     by_channel: Vec<std::ops::Range<usize>>,
     /// When the engine started.
     started: Instant,
+    /// The time of what no window dates.
+    clock: Clock,
 }
 
 fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
@@ -343,7 +374,6 @@ pub fn evidence(latest: &Latest) -> Value {
 
 impl Engine {
     fn run(&mut self, rx: &Receiver<Request>) {
-        self.rejected_seen = vec![0; self.channels.len()];
         let mut last_tick = Instant::now();
         'run: loop {
             // Wait for one request, then take whatever else has queued, then rest a
@@ -418,6 +448,10 @@ impl Engine {
             clipped_samples: r.stats.clipped_samples,
             bad_frames: bad,
             stale: false,
+            time_ms: r.time_unix_ms as i64,
+            samples: r.window_samples,
+            band_kurtosis: r.band.as_ref().map_or(f64::NAN, |b| b.spectral_kurtosis),
+            evidence: r.verdict.score,
         }
     }
 
@@ -467,7 +501,7 @@ impl Engine {
         };
         // Formed only for a transition: most reports change nothing.
         let ev = latest.map(evidence);
-        let now = now_ms();
+        let now = latest.map_or_else(|| (self.clock)(), |l| l.report.time_unix_ms as i64);
         let message = match &slot.rule.spec.kind {
             RuleKind::Sensor if tr.to == Level::SensorFault => {
                 format!(
@@ -598,7 +632,7 @@ impl Engine {
             return Ok(None);
         };
         self.store
-            .acknowledge(id, who, now_ms())
+            .acknowledge(id, who, (self.clock)())
             .map_err(|e| e.to_string())?;
         slot.state.acknowledge();
         slot.view.acked = slot.state.acked;
@@ -611,17 +645,80 @@ impl Engine {
     fn reset(&mut self, ci: usize, who: &str) -> Result<usize, String> {
         let c = self.channels.get(ci).ok_or("no such channel")?.clone();
         self.store
-            .record_baseline_reset(&c.id, who, now_ms())
+            .record_baseline_reset(&c.id, who, (self.clock)())
             .map_err(|e| e.to_string())?;
         let mut n = 0;
         for s in self.slots.iter_mut().filter(|s| s.channel == ci) {
-            if matches!(s.rule.spec.kind, RuleKind::Baseline { .. }) {
+            if matches!(
+                s.rule.spec.kind,
+                RuleKind::Baseline { .. } | RuleKind::Early { .. } | RuleKind::Trend { .. }
+            ) {
                 s.rule.baseline = Default::default();
+                s.rule.early = Default::default();
+                s.rule.trend = Default::default();
                 n += 1;
             }
         }
         info!(channel = %c.id, who, rules = n, "baselines reset");
         Ok(n)
+    }
+}
+
+/// The alarm engine driven on the caller's thread, one report at a time and none
+/// dropped: the engine of the daemon (the same rules, state machine, evidence, store
+/// and outbox rows) without its queue and its thread, for `rotorwatch replay`.
+pub struct InlineEngine {
+    engine: Engine,
+}
+
+impl std::fmt::Debug for InlineEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InlineEngine").finish_non_exhaustive()
+    }
+}
+
+impl InlineEngine {
+    /// Restores the alarms from `store`; `clock` dates what no window dates.
+    ///
+    /// # Errors
+    /// A database failure while restoring.
+    pub fn new(
+        store: Store,
+        specs: Vec<RuleSpec>,
+        channels: Arc<Vec<Arc<Channel>>>,
+        streams: Vec<Arc<IngestStats>>,
+        outlets: Outlets,
+        hook: TransitionHook,
+        clock: Clock,
+    ) -> Result<InlineEngine, StoreError> {
+        Ok(InlineEngine {
+            engine: build(store, specs, channels, streams, outlets, hook, clock)?,
+        })
+    }
+
+    /// Runs every rule of the report's channel on it.
+    pub fn report(&mut self, latest: &Latest) {
+        self.engine.on_report(latest);
+    }
+
+    /// Commits the transitions so far (a failed commit is kept and retried by the next).
+    pub fn flush(&mut self) {
+        self.engine.flush();
+    }
+
+    /// Transitions not yet committed.
+    pub fn pending(&self) -> usize {
+        self.engine.pending.len()
+    }
+
+    /// Every alarm as the API would show it now.
+    pub fn alarms(&self) -> Vec<AlarmView> {
+        self.engine.slots.iter().map(|s| s.view.clone()).collect()
+    }
+
+    /// The shared counters (transitions committed, store errors).
+    pub fn shared(&self) -> &Arc<AlarmShared> {
+        &self.engine.shared
     }
 }
 

@@ -285,6 +285,18 @@ pub struct Observation {
     pub bad_frames: u64,
     /// The stream is stale (no window behind this observation).
     pub stale: bool,
+    /// The window's time, ms since the epoch (the recording's clock in a replay); 0
+    /// when unknown. Persistence windows and slopes run on it, never on a window count,
+    /// since records need not be evenly spaced.
+    pub time_ms: i64,
+    /// Samples in the window (sets the sampling spread of its kurtosis).
+    pub samples: usize,
+    /// Spectral kurtosis of the envelope of the chosen demodulation band (0 for
+    /// Gaussian noise; it grows with repetitive impacts in that band).
+    pub band_kurtosis: f64,
+    /// The verdict's evidence score, −log10 of the probability that the defect lines
+    /// are noise (0 when no line is significant).
+    pub evidence: f64,
 }
 
 /// Family order of [`Observation::line_snr_db`].
@@ -305,11 +317,15 @@ pub enum Indicator {
     Kurtosis,
     /// SNR of a family's fundamental, dB (index into [`FAMILIES`]).
     LineSnr(usize),
+    /// Spectral kurtosis of the chosen band's envelope.
+    BandKurtosis,
+    /// The verdict's evidence score, decades of probability.
+    Evidence,
 }
 
 impl Indicator {
     /// Names accepted in a config.
-    pub const NAMES: &'static str = "velocity_rms_mm_s, rms_mps2, peak_mps2, crest_factor, kurtosis, line_snr_db:<ftf|bsf|2xbsf|bpfo|bpfi>";
+    pub const NAMES: &'static str = "velocity_rms_mm_s, rms_mps2, peak_mps2, crest_factor, kurtosis, band_kurtosis, evidence, line_snr_db:<ftf|bsf|2xbsf|bpfo|bpfi>";
 
     /// Parses a config name.
     pub fn parse(s: &str) -> Option<Indicator> {
@@ -319,6 +335,8 @@ impl Indicator {
             "peak_mps2" => Indicator::Peak,
             "crest_factor" => Indicator::Crest,
             "kurtosis" => Indicator::Kurtosis,
+            "band_kurtosis" => Indicator::BandKurtosis,
+            "evidence" => Indicator::Evidence,
             _ => Indicator::LineSnr(
                 FAMILIES
                     .iter()
@@ -336,7 +354,35 @@ impl Indicator {
             Indicator::Crest => o.crest_factor,
             Indicator::Kurtosis => o.kurtosis,
             Indicator::LineSnr(i) => o.line_snr_db[i],
+            Indicator::BandKurtosis => o.band_kurtosis,
+            Indicator::Evidence => o.evidence,
         }
+    }
+
+    /// The smallest spread a healthy baseline of this indicator is credited with, in the
+    /// indicator's unit, whatever its robust spread: a baseline of a few records can be
+    /// steadier than the quantity is, and a spread of zero would alarm on the last digit.
+    ///
+    /// - Levels (RMS, peak, velocity): 5 % of the median, about the repeatability of a
+    ///   mounted accelerometer's sensitivity over temperature.
+    /// - Kurtosis of `n` samples: √(24/n), its sampling standard deviation for Gaussian
+    ///   samples (Kendall and Stuart, *The Advanced Theory of Statistics*, vol. 1).
+    /// - Crest factor: 5 % of the median, as a level.
+    /// - Spectral kurtosis of a band's envelope: 0.1, several times the sampling spread
+    ///   2/√M of the estimate over the M samples of a band of a block (Antoni 2006, MSSP
+    ///   20:282), since the band changes between windows.
+    /// - Evidence: one decade of probability.
+    /// - Line SNR: 1 dB.
+    pub fn spread_floor(self, median: f64, samples: usize) -> f64 {
+        let level = 0.05 * median.abs();
+        match self {
+            Indicator::VelocityRms | Indicator::Rms | Indicator::Peak | Indicator::Crest => level,
+            Indicator::Kurtosis => (24.0 / samples.max(1) as f64).sqrt(),
+            Indicator::BandKurtosis => 0.1,
+            Indicator::Evidence => 1.0,
+            Indicator::LineSnr(_) => 1.0,
+        }
+        .max(f64::MIN_POSITIVE)
     }
 }
 
@@ -396,8 +442,97 @@ pub enum RuleKind {
     },
     /// Sensor faults: stale stream, flat line, clipping, malformed frames.
     Sensor,
+    /// Early warning of a degradation against a robust baseline of several indicators;
+    /// see [`EarlyWarning`] for the reasoning behind the defaults.
+    Early {
+        /// Indicators watched (default rms_mps2, kurtosis, band_kurtosis, evidence).
+        #[serde(default = "default_early_indicators")]
+        indicators: Vec<String>,
+        /// Records the baseline is learnt from (default 30).
+        #[serde(default = "default_early_baseline")]
+        baseline: u32,
+        /// Robust z at which a record exceeds (default 5.5).
+        #[serde(default = "default_z_alert")]
+        z_alert: f64,
+        /// Ratio of the level indicator (the first of `indicators` that is a level) to
+        /// its baseline median at which a record reads danger (default 2, +6 dB).
+        #[serde(default = "default_danger_ratio")]
+        danger_ratio: f64,
+        /// Records of the last `n` that must exceed (default 3).
+        #[serde(default = "default_m")]
+        m: u32,
+        /// The persistence window, records (default 5).
+        #[serde(default = "default_n")]
+        n: u32,
+        /// An exceedance older than this no longer counts, seconds (default 3600).
+        #[serde(default = "default_max_age_s")]
+        max_age_s: f64,
+    },
+    /// A rising trend of an indicator: the least-squares slope of its logarithm against
+    /// the records' own times over the last `window_s`; see [`TrendState`].
+    Trend {
+        /// The indicator (default rms_mps2); it must be positive.
+        #[serde(default = "default_trend_indicator")]
+        indicator: String,
+        /// The fit's time span, seconds (default 3600).
+        #[serde(default = "default_trend_window_s")]
+        window_s: f64,
+        /// Relative rise across the window that alerts (default 0.25).
+        #[serde(default = "default_trend_rise")]
+        rise: f64,
+        /// Relative rise across the window that reads danger (default 1.0, a doubling).
+        #[serde(default = "default_trend_danger_rise")]
+        danger_rise: f64,
+        /// Least t statistic of the slope (default 4).
+        #[serde(default = "default_trend_t")]
+        t_min: f64,
+        /// Least records in the window (default 6).
+        #[serde(default = "default_trend_records")]
+        min_records: u32,
+    },
 }
 
+fn default_early_indicators() -> Vec<String> {
+    ["rms_mps2", "kurtosis", "band_kurtosis", "evidence"]
+        .map(String::from)
+        .to_vec()
+}
+fn default_early_baseline() -> u32 {
+    EarlyWarning::BASELINE
+}
+fn default_z_alert() -> f64 {
+    EarlyWarning::Z_ALERT
+}
+fn default_danger_ratio() -> f64 {
+    EarlyWarning::DANGER_RATIO
+}
+fn default_m() -> u32 {
+    EarlyWarning::M
+}
+fn default_n() -> u32 {
+    EarlyWarning::N
+}
+fn default_max_age_s() -> f64 {
+    EarlyWarning::MAX_AGE_S
+}
+fn default_trend_indicator() -> String {
+    "rms_mps2".into()
+}
+fn default_trend_window_s() -> f64 {
+    TrendState::WINDOW_S
+}
+fn default_trend_rise() -> f64 {
+    TrendState::RISE
+}
+fn default_trend_danger_rise() -> f64 {
+    TrendState::DANGER_RISE
+}
+fn default_trend_t() -> f64 {
+    TrendState::T_MIN
+}
+fn default_trend_records() -> u32 {
+    TrendState::MIN_RECORDS
+}
 fn default_baseline_windows() -> u32 {
     20
 }
@@ -464,8 +599,9 @@ fn strength_rank(s: &str) -> Option<u8> {
 
 impl RuleSpec {
     /// The rules used when a config names none: the verdict (alert when clear, danger
-    /// when strong), the ISO 20816-3 zones of a medium machine on rigid supports, and
-    /// sensor faults.
+    /// when strong), the ISO 20816-3 zones of a medium machine on rigid supports, sensor
+    /// faults, the early warning against a robust baseline ([`EarlyWarning`]) and the
+    /// RMS trend ([`TrendState`]).
     pub fn defaults() -> Vec<RuleSpec> {
         let base = |name: &str, kind: RuleKind, on: u32, off: u32| RuleSpec {
             name: name.into(),
@@ -498,6 +634,35 @@ impl RuleSpec {
                 5,
             ),
             base("sensor", RuleKind::Sensor, 1, 2),
+            // Persistence is the rule's own (m of n by the records' clock): it rises on
+            // the record that completes it.
+            base(
+                "early-warning",
+                RuleKind::Early {
+                    indicators: default_early_indicators(),
+                    baseline: EarlyWarning::BASELINE,
+                    z_alert: EarlyWarning::Z_ALERT,
+                    danger_ratio: EarlyWarning::DANGER_RATIO,
+                    m: EarlyWarning::M,
+                    n: EarlyWarning::N,
+                    max_age_s: EarlyWarning::MAX_AGE_S,
+                },
+                1,
+                EarlyWarning::N,
+            ),
+            base(
+                "rms-trend",
+                RuleKind::Trend {
+                    indicator: default_trend_indicator(),
+                    window_s: TrendState::WINDOW_S,
+                    rise: TrendState::RISE,
+                    danger_rise: TrendState::DANGER_RISE,
+                    t_min: TrendState::T_MIN,
+                    min_records: TrendState::MIN_RECORDS,
+                },
+                3,
+                5,
+            ),
         ]
     }
 
@@ -644,9 +809,387 @@ impl RuleSpec {
                     ),
                 }
             }
+            RuleKind::Early {
+                indicators,
+                baseline,
+                z_alert,
+                danger_ratio,
+                m,
+                n,
+                max_age_s,
+            } => {
+                if indicators.is_empty() {
+                    bad("indicators", "empty; name at least one indicator".into());
+                }
+                for i in indicators {
+                    if Indicator::parse(i).is_none() {
+                        bad(
+                            "indicators",
+                            format!("{i:?}; use any of {}", Indicator::NAMES),
+                        );
+                    }
+                }
+                if !(2..=10_000).contains(baseline) {
+                    bad(
+                        "baseline",
+                        format!("{baseline}; learn from 2 to 10000 records"),
+                    );
+                }
+                if !(z_alert.is_finite() && *z_alert > 0.0) {
+                    bad("z_alert", format!("{z_alert}; must be positive"));
+                }
+                if !(danger_ratio.is_finite() && *danger_ratio > 1.0) {
+                    bad("danger_ratio", format!("{danger_ratio}; must exceed 1"));
+                }
+                if *m == 0 || m > n || *n > 1000 {
+                    bad("m", format!("m {m} of n {n}: need 1 <= m <= n <= 1000"));
+                }
+                if !(max_age_s.is_finite() && *max_age_s > 0.0) {
+                    bad("max_age_s", format!("{max_age_s}; must be positive"));
+                }
+            }
+            RuleKind::Trend {
+                indicator,
+                window_s,
+                rise,
+                danger_rise,
+                t_min,
+                min_records,
+            } => {
+                if Indicator::parse(indicator).is_none() {
+                    bad(
+                        "indicator",
+                        format!("{indicator:?}; use one of {}", Indicator::NAMES),
+                    );
+                }
+                if !(window_s.is_finite() && *window_s > 0.0) {
+                    bad("window_s", format!("{window_s}; must be positive"));
+                }
+                if !(rise.is_finite() && *rise > 0.0 && danger_rise > rise) {
+                    bad(
+                        "danger_rise",
+                        format!(
+                            "rise {rise}, danger_rise {danger_rise}: need 0 < rise < danger_rise"
+                        ),
+                    );
+                }
+                if !(t_min.is_finite() && *t_min >= 0.0) {
+                    bad("t_min", format!("{t_min}; must be 0 or more"));
+                }
+                if *min_records < 3 {
+                    bad(
+                        "min_records",
+                        format!("{min_records}; a fit needs 3 records or more"),
+                    );
+                }
+            }
             RuleKind::Sensor => {}
         }
         out
+    }
+}
+
+/// The median of `v` (NaN when empty); reorders `v`.
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The factor that makes the median absolute deviation a consistent estimate of σ for
+/// Gaussian data, 1/Φ⁻¹(3/4).
+pub const MAD_TO_SIGMA: f64 = 1.4826;
+
+/// Median and robust σ (the median absolute deviation times [`MAD_TO_SIGMA`]) of `v`.
+pub fn robust_spread(v: &[f64]) -> (f64, f64) {
+    let mut x: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    let med = median(&mut x);
+    let mut dev: Vec<f64> = x.iter().map(|a| (a - med).abs()).collect();
+    (med, MAD_TO_SIGMA * median(&mut dev))
+}
+
+/// The state of an early-warning rule ([`RuleKind::Early`]): a robust baseline of each
+/// indicator learnt over the first records, and the last records' exceedances.
+///
+/// **What it does.** Over the first [`BASELINE`](Self::BASELINE) records it learns, per
+/// indicator, the median and the robust σ (median absolute deviation × 1.4826, never
+/// below [`Indicator::spread_floor`]). Afterwards a record *exceeds* when any indicator
+/// stands at least `z_alert` robust σ above its median (one-sided: a degradation raises
+/// RMS, kurtosis, envelope impulsiveness and line evidence; a fall is not a fault), and
+/// reads *danger* when the level indicator has reached `danger_ratio` times its median.
+/// The rule reads alert (danger) when at least `m` of the last `n` records exceeded
+/// (read danger), counting only records younger than `max_age_s` by the records' own
+/// clock: records may come every 10 s or every few minutes, and an old exceedance is no
+/// evidence of a present one.
+///
+/// **Why these defaults** (from the statistics of the baseline, not from any run):
+///
+/// - *Median and MAD*, not mean and standard deviation: the first records of a machine
+///   hold run-in transients and the odd impact; one outlier among 30 moves the mean by
+///   3 % of its size and inflates the standard deviation without bound, while the median
+///   and the MAD ignore up to half the sample (breakdown point 50 %).
+/// - *30 records*: the robust σ from n records has a relative standard error of about
+///   √(1.36/n) (the MAD is 37 % efficient against the standard deviation, whose relative
+///   error is √(1/2n)), 21 % at n = 30; the median's error is 1.2533 σ/√n = 0.23 σ.
+///   Thirty records are five minutes of a sensor that sends every 10 s, short enough to
+///   be learnt on a machine known to be healthy.
+/// - *z_alert = 5.5*: the per-record, per-indicator false-alarm probability should stay
+///   below 10⁻³ (z ≥ 3.09 in true σ) even with an unlucky baseline, one whose median and
+///   σ both err by 1.645 standard errors towards alarming (the 95 % one-sided case): the
+///   limit then lies (1 − 1.645·0.21)·z − 1.645·0.23 = 0.65 z − 0.38 true σ above the true
+///   median, and 0.65 z − 0.38 ≥ 3.09 gives z ≥ 5.3. With a well-learnt baseline
+///   z = 5.5 is 5.5 σ, a probability of 2·10⁻⁸ under a Gaussian law.
+/// - *3 of 5*: with four indicators, a record exceeds falsely with probability p ≤ 4·10⁻³
+///   (their union, unlucky baseline). Three of five then happen with probability
+///   C(5,3) p³ ≈ 6·10⁻⁷ per record, 6·10⁻³ over a run of 10⁴ records (28 h at one record
+///   per 10 s): under one false alert in a hundred such runs, in 95 % of baselines. One
+///   record alone (p ≈ 4·10⁻³) would alarm in almost every run; a real degradation
+///   persists, an impact or a bump does not.
+/// - *Danger at twice the baseline level (+6 dB)*: the statistics say a record is
+///   unusual, not that the machine must stop. Bearing wear runs through stages (see
+///   N. Sawalhi and R. B. Randall, MSSP 2008, and the usual four-stage account): impulsive
+///   and envelope indicators first, the overall level last, when the damage has spread.
+///   An overall level doubled is a change four times the 25 % that ISO 20816-1 calls
+///   significant (its criterion II), and the late, broadband stage.
+/// - *One hour*: within the hour three exceedances are evidence of one condition; an
+///   hour is also far longer than the five records of a 10 s sensor.
+///
+/// Real indicators are not Gaussian nor independent from record to record (heavy tails
+/// of the kurtosis, slow drifts of load and temperature), so these figures are design
+/// bounds, not promises; the persistence and the one-sided test are what make them hold
+/// in practice.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct EarlyWarning {
+    /// Values learnt so far, per indicator (emptied once the baseline is set).
+    learnt: Vec<Vec<f64>>,
+    /// Records learnt.
+    pub learnt_records: u32,
+    /// Per indicator, median and robust σ, once learnt.
+    pub reference: Vec<(f64, f64)>,
+    /// The last records: time (ms), exceeded, read danger.
+    recent: std::collections::VecDeque<(i64, bool, bool)>,
+}
+
+impl EarlyWarning {
+    /// Records the baseline is learnt from.
+    pub const BASELINE: u32 = 30;
+    /// Robust z at which a record exceeds.
+    pub const Z_ALERT: f64 = 5.5;
+    /// Level ratio to the baseline median at which a record reads danger.
+    pub const DANGER_RATIO: f64 = 2.0;
+    /// Records of the last [`N`](Self::N) that must exceed.
+    pub const M: u32 = 3;
+    /// The persistence window, records.
+    pub const N: u32 = 5;
+    /// The age beyond which an exceedance no longer counts, seconds.
+    pub const MAX_AGE_S: f64 = 3600.0;
+
+    /// True once the baseline is learnt.
+    pub fn learnt(&self) -> bool {
+        !self.reference.is_empty()
+    }
+
+    /// Feeds one record: the raw level and the largest robust z among the indicators
+    /// (NaN while learning).
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        indicators: &[Indicator],
+        o: &Observation,
+        baseline: u32,
+        z_alert: f64,
+        danger_ratio: f64,
+        m: u32,
+        n: u32,
+        max_age_s: f64,
+    ) -> (Level, f64) {
+        if !self.learnt() {
+            if self.learnt.len() != indicators.len() {
+                self.learnt = vec![Vec::new(); indicators.len()];
+            }
+            for (v, i) in self.learnt.iter_mut().zip(indicators) {
+                let x = i.of(o);
+                if x.is_finite() {
+                    v.push(x);
+                }
+            }
+            self.learnt_records += 1;
+            if self.learnt_records >= baseline.max(2) {
+                self.reference = self
+                    .learnt
+                    .iter()
+                    .zip(indicators)
+                    .map(|(v, i)| {
+                        let (med, sigma) = robust_spread(v);
+                        (med, sigma.max(i.spread_floor(med, o.samples)))
+                    })
+                    .collect();
+                self.learnt = Vec::new();
+            }
+            return (Level::Ok, f64::NAN);
+        }
+        let mut z_max = f64::NEG_INFINITY;
+        let mut danger = false;
+        let mut level_seen = false;
+        for (i, &(med, sigma)) in indicators.iter().zip(&self.reference) {
+            let x = i.of(o);
+            if !x.is_finite() || !med.is_finite() {
+                continue;
+            }
+            z_max = z_max.max((x - med) / sigma);
+            if !level_seen && matches!(i, Indicator::Rms | Indicator::VelocityRms | Indicator::Peak)
+            {
+                level_seen = true;
+                danger = med > 0.0 && x >= danger_ratio * med;
+            }
+        }
+        let exceeded = z_max >= z_alert;
+        let n = n.max(1) as usize;
+        self.recent
+            .push_back((o.time_ms, exceeded, danger && exceeded));
+        while self.recent.len() > n {
+            self.recent.pop_front();
+        }
+        let oldest = o.time_ms - (max_age_s * 1e3) as i64;
+        let live = self.recent.iter().filter(|r| r.0 >= oldest);
+        let (mut alerts, mut dangers) = (0u32, 0u32);
+        for r in live {
+            alerts += u32::from(r.1);
+            dangers += u32::from(r.2);
+        }
+        let level = if dangers >= m.max(1) {
+            Level::Danger
+        } else if alerts >= m.max(1) {
+            Level::Alert
+        } else {
+            Level::Ok
+        };
+        (level, z_max)
+    }
+}
+
+/// The state of a trend rule ([`RuleKind::Trend`]): the recent (time, ln value) points.
+///
+/// **What it does.** It fits a straight line to the logarithm of the indicator against
+/// the records' own times over the last `window_s` seconds (least squares), and reads
+/// alert when the fitted rise across the window, e^(b·window) − 1, reaches `rise`, danger
+/// when it reaches `danger_rise`, provided the slope is significant (t = b/SE(b) ≥
+/// `t_min`), the window holds at least `min_records` records and they span at least
+/// half of it (no extrapolation from a few minutes). A trend sees what a baseline cannot:
+/// a level that climbs steadily from below the early baseline (after a run-in, say), and
+/// it does not care at what level the machine runs.
+///
+/// **Why these defaults:**
+/// - *25 % within an hour*: ISO 20816-1 (criterion II) calls a change of vibration
+///   magnitude of 25 % significant, whatever the zone; danger at a doubling within the
+///   hour (+6 dB), a pace that leaves hours, not days.
+/// - *t ≥ 4*: under no trend and independent Gaussian scatter, the one-sided probability
+///   of t ≥ 4 is 8·10⁻³ with the fewest points allowed (6, four degrees of freedom) and
+///   3·10⁻⁵ with many; the 25 % magnitude comes on top, so scatter alone never alarms.
+/// - *One hour, six records*: long enough that the scatter of single records (a few per
+///   cent in RMS) averages out, short enough that a degradation over hours is seen
+///   within one of them.
+///
+/// At most [`MAX_POINTS`](Self::MAX_POINTS) points are kept: a point closer than
+/// `window_s / MAX_POINTS` to the last one kept is left out (a daemon that analyses a
+/// window every half second would otherwise keep thousands per channel).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrendState {
+    points: std::collections::VecDeque<(f64, f64)>,
+}
+
+impl TrendState {
+    /// Fit span, seconds.
+    pub const WINDOW_S: f64 = 3600.0;
+    /// Relative rise across the window that alerts.
+    pub const RISE: f64 = 0.25;
+    /// Relative rise across the window that reads danger.
+    pub const DANGER_RISE: f64 = 1.0;
+    /// Least t statistic of the slope.
+    pub const T_MIN: f64 = 4.0;
+    /// Least records in the window.
+    pub const MIN_RECORDS: u32 = 6;
+    /// Most points kept.
+    pub const MAX_POINTS: usize = 512;
+
+    /// Feeds one record's value at `time_ms`: the raw level and the fitted rise across
+    /// the window (NaN without a fit).
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        time_ms: i64,
+        value: f64,
+        window_s: f64,
+        rise: f64,
+        danger_rise: f64,
+        t_min: f64,
+        min_records: u32,
+    ) -> (Level, f64) {
+        let t = time_ms as f64 / 1e3;
+        if value.is_finite() && value > 0.0 {
+            let spacing = window_s / Self::MAX_POINTS as f64;
+            if self.points.back().is_none_or(|p| t - p.0 >= spacing) {
+                self.points.push_back((t, value.ln()));
+            }
+        }
+        while self.points.front().is_some_and(|p| p.0 < t - window_s) {
+            self.points.pop_front();
+        }
+        while self.points.len() > Self::MAX_POINTS {
+            self.points.pop_front();
+        }
+        let n = self.points.len();
+        let span = match (self.points.front(), self.points.back()) {
+            (Some(a), Some(b)) => b.0 - a.0,
+            _ => 0.0,
+        };
+        if n < (min_records.max(3) as usize) || span < 0.5 * window_s {
+            return (Level::Ok, f64::NAN);
+        }
+        let nf = n as f64;
+        let t0 = self.points.back().map_or(0.0, |p| p.0);
+        let (mt, my) = self
+            .points
+            .iter()
+            .fold((0.0, 0.0), |(a, b), p| (a + (p.0 - t0) / nf, b + p.1 / nf));
+        let (mut sxx, mut sxy) = (0.0, 0.0);
+        for p in &self.points {
+            let dt = p.0 - t0 - mt;
+            sxx += dt * dt;
+            sxy += dt * (p.1 - my);
+        }
+        if sxx <= 0.0 {
+            return (Level::Ok, f64::NAN);
+        }
+        let b = sxy / sxx;
+        let ss: f64 = self
+            .points
+            .iter()
+            .map(|p| {
+                let r = p.1 - my - b * (p.0 - t0 - mt);
+                r * r
+            })
+            .sum();
+        let se = (ss / (nf - 2.0) / sxx).sqrt();
+        let tstat = if se > 0.0 { b / se } else { f64::INFINITY };
+        let up = (b * window_s).exp() - 1.0;
+        let level = if b <= 0.0 || tstat < t_min {
+            Level::Ok
+        } else if up >= danger_rise {
+            Level::Danger
+        } else if up >= rise {
+            Level::Alert
+        } else {
+            Level::Ok
+        };
+        (level, up)
     }
 }
 
@@ -657,6 +1200,10 @@ pub struct Rule {
     pub spec: RuleSpec,
     /// The learned baseline (baseline rules).
     pub baseline: Baseline,
+    /// The robust baselines and recent exceedances (early-warning rules).
+    pub early: EarlyWarning,
+    /// The recent points (trend rules).
+    pub trend: TrendState,
 }
 
 impl Rule {
@@ -665,6 +1212,8 @@ impl Rule {
         Rule {
             spec,
             baseline: Baseline::default(),
+            early: EarlyWarning::default(),
+            trend: TrendState::default(),
         }
     }
 
@@ -755,6 +1304,49 @@ impl Rule {
                     Level::Ok
                 };
                 (level, f64::from(s))
+            }
+            RuleKind::Early {
+                indicators,
+                baseline,
+                z_alert,
+                danger_ratio,
+                m,
+                n,
+                max_age_s,
+            } => {
+                let parsed: Vec<Indicator> = indicators
+                    .iter()
+                    .filter_map(|i| Indicator::parse(i))
+                    .collect();
+                self.early.observe(
+                    &parsed,
+                    o,
+                    *baseline,
+                    *z_alert,
+                    *danger_ratio,
+                    *m,
+                    *n,
+                    *max_age_s,
+                )
+            }
+            RuleKind::Trend {
+                indicator,
+                window_s,
+                rise,
+                danger_rise,
+                t_min,
+                min_records,
+            } => {
+                let v = Indicator::parse(indicator).map_or(f64::NAN, |i| i.of(o));
+                self.trend.observe(
+                    o.time_ms,
+                    v,
+                    *window_s,
+                    *rise,
+                    *danger_rise,
+                    *t_min,
+                    *min_records,
+                )
             }
             RuleKind::Sensor => {
                 let fault = o.stale || o.no_signal || o.clipped_samples > 0 || o.bad_frames > 0;
@@ -940,6 +1532,141 @@ mod tests {
         assert!((l.alert - (3.0 + 3.0 * 2.5f64.sqrt())).abs() < 1e-9);
         b.learn(f64::NAN);
         assert_eq!(b.n, 5, "non-finite values are not learned");
+    }
+
+    fn early_spec() -> RuleSpec {
+        RuleSpec::defaults()
+            .into_iter()
+            .find(|r| matches!(r.kind, RuleKind::Early { .. }))
+            .expect("an early-warning default")
+    }
+
+    fn obs(t_s: f64, rms: f64, kurtosis: f64) -> Observation {
+        Observation {
+            time_ms: (t_s * 1e3) as i64,
+            rms_mps2: rms,
+            kurtosis,
+            samples: 2560,
+            band_kurtosis: 0.5,
+            ..Observation::default()
+        }
+    }
+
+    #[test]
+    fn the_robust_spread_ignores_an_outlier_of_the_baseline() {
+        let mut v: Vec<f64> = (0..29).map(|i| 1.0 + 0.01 * f64::from(i % 5)).collect();
+        v.push(50.0);
+        let (med, sigma) = robust_spread(&v);
+        assert!((med - 1.02).abs() < 1e-9, "{med}");
+        assert!(sigma < 0.03, "{sigma}");
+        assert!(median(&mut []).is_nan());
+    }
+
+    #[test]
+    fn early_warning_needs_m_of_n_recent_exceedances_by_the_records_clock() {
+        let spec = early_spec();
+        let mut r = Rule::new(spec);
+        let mut t = 0.0;
+        for i in 0..30 {
+            let (l, _) = r.raw_level(&obs(t, 1.0 + 0.01 * f64::from(i % 3), 3.0), Level::Ok);
+            assert_eq!(l, Level::Ok);
+            t += 10.0;
+        }
+        assert!(r.early.learnt());
+        // One loud record, then two more an hour and a half later: never three within
+        // the hour, so never an alert.
+        let loud = obs(t, 1.5, 3.0);
+        assert_eq!(r.raw_level(&loud, Level::Ok).0, Level::Ok);
+        for k in 0..4 {
+            t += 5400.0;
+            let lvl = r
+                .raw_level(&obs(t, if k % 2 == 0 { 1.5 } else { 1.0 }, 3.0), Level::Ok)
+                .0;
+            assert_eq!(lvl, Level::Ok, "record {k}");
+        }
+        // Three in a row, 200 s apart (a sparse recording): alert; a doubled level: danger.
+        let mut last = Level::Ok;
+        for _ in 0..3 {
+            t += 200.0;
+            last = r.raw_level(&obs(t, 1.5, 3.0), Level::Ok).0;
+        }
+        assert_eq!(last, Level::Alert);
+        for _ in 0..3 {
+            t += 200.0;
+            last = r.raw_level(&obs(t, 2.5, 3.0), Level::Alert).0;
+        }
+        assert_eq!(last, Level::Danger);
+    }
+
+    #[test]
+    fn early_warning_reads_kurtosis_against_its_sampling_spread() {
+        let mut r = Rule::new(early_spec());
+        for i in 0..30 {
+            // A perfectly steady baseline: the floor √(24/n) stands in for its spread.
+            r.raw_level(&obs(10.0 * f64::from(i), 1.0, 3.0), Level::Ok);
+        }
+        let floor = (24.0f64 / 2560.0).sqrt();
+        let (_, z) = r.raw_level(&obs(400.0, 1.0, 3.0 + 6.0 * floor), Level::Ok);
+        assert!((z - 6.0).abs() < 1e-6, "{z}");
+        // A fall of the level is no fault.
+        let (_, z) = r.raw_level(&obs(410.0, 0.5, 3.0), Level::Ok);
+        assert!(z <= 0.0, "{z}");
+    }
+
+    #[test]
+    fn a_trend_rule_sees_a_steady_rise_on_uneven_records_and_not_scatter() {
+        let spec = RuleSpec::defaults()
+            .into_iter()
+            .find(|r| matches!(r.kind, RuleKind::Trend { .. }))
+            .expect("a trend default");
+        // Scatter of ±4 % around a flat level, records 10 s then 200 s apart.
+        let mut flat = Rule::new(spec.clone());
+        let mut t = 0.0;
+        for i in 0..200 {
+            let wiggle = [0.0, 0.04, -0.03, 0.02, -0.04][i % 5];
+            let (l, _) = flat.raw_level(&obs(t, 1.0 + wiggle, 3.0), Level::Ok);
+            assert_eq!(l, Level::Ok, "record {i}");
+            t += if i < 30 { 10.0 } else { 200.0 };
+        }
+        // A rise of 40 % an hour on the same uneven clock: alert within the hour.
+        let mut rising = Rule::new(spec);
+        let mut t = 0.0;
+        let mut first = None;
+        for i in 0..100 {
+            let v = (0.4f64.ln_1p() * t / 3600.0).exp() * (1.0 + [0.0, 0.02, -0.02][i % 3]);
+            if rising.raw_level(&obs(t, v, 3.0), Level::Ok).0 == Level::Alert && first.is_none() {
+                first = Some(t);
+            }
+            t += if i < 30 { 10.0 } else { 200.0 };
+        }
+        let first = first.expect("the rise is seen");
+        assert!(first <= 2.0 * 3600.0, "seen at {first} s");
+    }
+
+    #[test]
+    fn the_new_kinds_validate_their_parameters() {
+        let mut bad = early_spec();
+        bad.kind = RuleKind::Early {
+            indicators: vec!["nonsense".into()],
+            baseline: 1,
+            z_alert: -1.0,
+            danger_ratio: 0.5,
+            m: 6,
+            n: 5,
+            max_age_s: 0.0,
+        };
+        let keys: Vec<String> = bad.validate("r").into_iter().map(|p| p.0).collect();
+        for k in [
+            "indicators",
+            "baseline",
+            "z_alert",
+            "danger_ratio",
+            "m",
+            "max_age_s",
+        ] {
+            assert!(keys.contains(&format!("r.{k}")), "{k} in {keys:?}");
+        }
+        assert!(early_spec().validate("r").is_empty());
     }
 
     proptest! {

@@ -5,6 +5,7 @@
 pub mod analyze;
 pub mod plot;
 pub mod publish;
+pub mod replay;
 pub mod serve;
 pub mod signatures;
 pub mod simulate;
@@ -36,6 +37,9 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Check a daemon configuration file: every problem with its key path.
     CheckConfig(serve::CheckConfigArgs),
+    /// Replay a recorded run (FEMTO, IMS, or recordings with a period) through the
+    /// daemon's analysis and alarms on the recording's own clock; print the timeline.
+    Replay(replay::ReplayArgs),
     /// Build, list and show the fault-signature library that the rotor model generates.
     Signatures(signatures::SignaturesArgs),
 }
@@ -59,6 +63,7 @@ pub fn main() -> ExitCode {
         Command::Serve(args) => serve::run(args),
         Command::CheckConfig(args) => serve::check(args),
         Command::Signatures(args) => signatures::run(args),
+        Command::Replay(args) => replay::run(args),
     };
     match result {
         Ok(code) => code,

@@ -19,7 +19,8 @@ const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
 ];
 
-fn ensure_font() -> Result<()> {
+/// Registers a TrueType font for the labels (once per process).
+pub(crate) fn ensure_font() -> Result<()> {
     static LOADED: OnceLock<Result<(), String>> = OnceLock::new();
     LOADED
         .get_or_init(|| {

@@ -276,6 +276,60 @@ pub struct ShutdownSummary {
     pub ingest_errors: Vec<String>,
 }
 
+/// The channels of `cfg`, in config order, each with its bearing from `catalogue` and its
+/// stream's index in `cfg.streams`.
+///
+/// # Errors
+/// [`MonitorError::Config`] when a channel names a stream or bearing that does not exist
+/// (validation catches this first).
+pub fn channels_of(
+    cfg: &ServeConfig,
+    catalogue: &Catalogue,
+) -> Result<Vec<Arc<Channel>>, MonitorError> {
+    let window = cfg.analysis.window;
+    let hop = cfg.analysis.hop();
+    let mut channels = Vec::with_capacity(cfg.channels.len());
+    let mut ordinal: std::collections::HashMap<&str, u64> = Default::default();
+    for c in &cfg.channels {
+        // The channels of a stream take their windows at staggered phases of the hop,
+        // so that a frame makes a few of them due, not all at once: the pool sees an
+        // even load and a window waits for the ones before it only briefly.
+        let in_stream = cfg.channels.iter().filter(|o| o.stream == c.stream).count() as u64;
+        let k = ordinal.entry(c.stream.as_str()).or_insert(0);
+        let phase = *k * hop as u64 / in_stream.max(1);
+        *k += 1;
+        let stream_index = cfg
+            .streams
+            .iter()
+            .position(|s| s.name == c.stream)
+            .ok_or_else(|| MonitorError::Config(format!("no stream {:?}", c.stream)))?;
+        let bearing = catalogue
+            .get(&c.bearing)
+            .ok_or_else(|| MonitorError::Config(format!("no bearing {:?}", c.bearing)))?
+            .clone();
+        channels.push(Arc::new(Channel {
+            id: c.id.clone(),
+            machine: c.machine.clone(),
+            bearing_name: c.bearing.clone(),
+            stream: c.stream.clone(),
+            stream_index,
+            index: c.index as usize,
+            bearing,
+            speed: c.speed,
+            band_hz: c.band_hz.or(cfg.analysis.band_hz),
+            latest: Mutex::new(None),
+            windows: AtomicU64::new(0),
+            skipped: Default::default(),
+            next_due: AtomicU64::new(window as u64 + phase),
+            pending: AtomicBool::new(false),
+            work: Mutex::new((None, 0)),
+            kurtogram_phase: channels.len() as u32,
+            kurtogram_deferred: AtomicU64::new(0),
+        }));
+    }
+    Ok(channels)
+}
+
 impl Monitor {
     /// Starts one ingest thread per stream, the scheduler and the analysis pool.
     ///
@@ -315,44 +369,7 @@ impl Monitor {
                 ingest: Arc::new(ingest),
             });
         }
-        let mut channels = Vec::with_capacity(cfg.channels.len());
-        let mut ordinal: std::collections::HashMap<&str, u64> = Default::default();
-        for c in &cfg.channels {
-            // The channels of a stream take their windows at staggered phases of the hop,
-            // so that a frame makes a few of them due, not all at once: the pool sees an
-            // even load and a window waits for the ones before it only briefly.
-            let in_stream = cfg.channels.iter().filter(|o| o.stream == c.stream).count() as u64;
-            let k = ordinal.entry(c.stream.as_str()).or_insert(0);
-            let phase = *k * hop as u64 / in_stream.max(1);
-            *k += 1;
-            let stream_index = streams
-                .iter()
-                .position(|s| s.name == c.stream)
-                .ok_or_else(|| MonitorError::Config(format!("no stream {:?}", c.stream)))?;
-            let bearing = catalogue
-                .get(&c.bearing)
-                .ok_or_else(|| MonitorError::Config(format!("no bearing {:?}", c.bearing)))?
-                .clone();
-            channels.push(Arc::new(Channel {
-                id: c.id.clone(),
-                machine: c.machine.clone(),
-                bearing_name: c.bearing.clone(),
-                stream: c.stream.clone(),
-                stream_index,
-                index: c.index as usize,
-                bearing,
-                speed: c.speed,
-                band_hz: c.band_hz.or(cfg.analysis.band_hz),
-                latest: Mutex::new(None),
-                windows: AtomicU64::new(0),
-                skipped: Default::default(),
-                next_due: AtomicU64::new(window as u64 + phase),
-                pending: AtomicBool::new(false),
-                work: Mutex::new((None, 0)),
-                kurtogram_phase: channels.len() as u32,
-                kurtogram_deferred: AtomicU64::new(0),
-            }));
-        }
+        let channels = channels_of(cfg, catalogue)?;
         let channels = Arc::new(channels);
         let streams = Arc::new(streams);
         let queue = Arc::new(Queue::default());
@@ -363,12 +380,6 @@ impl Monitor {
         } else {
             cfg.analysis.threads
         };
-        let settings = Settings {
-            slip: cfg.analysis.slip,
-            harmonics: cfg.analysis.harmonics,
-            false_alarm: cfg.analysis.false_alarm,
-            ..Settings::default()
-        };
         let library = LibrarySlot::new(load_library(cfg));
         let mut workers = Vec::with_capacity(threads);
         for i in 0..threads {
@@ -378,10 +389,8 @@ impl Monitor {
                 queue: queue.clone(),
                 stop: stop_workers.clone(),
                 sink: sink.clone(),
-                analyzer: Analyzer::new(settings.clone()),
+                analysis: WindowAnalysis::new(cfg, library.clone()),
                 buf: vec![0.0; window],
-                library: library.clone(),
-                kurtogram_every: cfg.analysis.kurtogram_every.max(1),
             };
             workers.push(
                 std::thread::Builder::new()
@@ -566,11 +575,8 @@ struct Worker {
     queue: Arc<Queue>,
     stop: Arc<AtomicBool>,
     sink: Arc<dyn ReportSink>,
-    analyzer: Analyzer,
+    analysis: WindowAnalysis,
     buf: Vec<f32>,
-    /// The signature library, or why there is none.
-    library: LibrarySlot,
-    kurtogram_every: u32,
 }
 
 impl Worker {
@@ -609,13 +615,95 @@ impl Worker {
         let Some(fs) = s.stats.snapshot_rate() else {
             return c.skip(Skip::NoRate);
         };
+        let block = Block {
+            sample_rate_hz: fs,
+            first_sample_index: first,
+            time_unix_ms: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as u64),
+            shaft_speed_hz: s.stats.shaft_speed(),
+            arrived_ns: Some(job.arrived_ns),
+            started: t0,
+        };
+        match self.analysis.analyse(c, &mut self.buf, &block) {
+            Ok(latest) => self.sink.report(c, &latest),
+            Err(why) => c.skip(why),
+        }
+    }
+}
+
+/// One block of a channel, as the analysis takes it: the samples come separately.
+#[derive(Debug, Clone, Copy)]
+pub struct Block {
+    /// Sample rate, Hz.
+    pub sample_rate_hz: f64,
+    /// Stream sample index of the block's first sample.
+    pub first_sample_index: u64,
+    /// The block's time, ms since the epoch: the wall clock live, the recording's clock
+    /// in a replay. The report, its alarms and its history rows carry it.
+    pub time_unix_ms: u64,
+    /// The stream's shaft speed (tachometer), Hz, if it carries one.
+    pub shaft_speed_hz: Option<f64>,
+    /// When the frame that completed it arrived ([`monotonic_ns`]); `None` in a replay,
+    /// where no window is ever late and the latency is zero.
+    pub arrived_ns: Option<u64>,
+    /// When its analysis began (for the report's processing time).
+    pub started: Instant,
+}
+
+/// The analysis of one window of one channel, as every analysis thread of the daemon
+/// makes it and as `rotorwatch replay` makes it: the speed by the channel's source, the
+/// kurtogram kept between windows, the verdict, the signature match, and the report
+/// stored as the channel's latest.
+pub struct WindowAnalysis {
+    analyzer: Analyzer,
+    library: LibrarySlot,
+    kurtogram_every: u32,
+}
+
+impl std::fmt::Debug for WindowAnalysis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WindowAnalysis")
+            .field("kurtogram_every", &self.kurtogram_every)
+            .finish_non_exhaustive()
+    }
+}
+
+impl WindowAnalysis {
+    /// The analysis that `cfg` asks for, matching against `library`.
+    pub fn new(cfg: &ServeConfig, library: LibrarySlot) -> WindowAnalysis {
+        let settings = Settings {
+            slip: cfg.analysis.slip,
+            harmonics: cfg.analysis.harmonics,
+            false_alarm: cfg.analysis.false_alarm,
+            ..Settings::default()
+        };
+        WindowAnalysis {
+            analyzer: Analyzer::new(settings),
+            library,
+            kurtogram_every: cfg.analysis.kurtogram_every.max(1),
+        }
+    }
+
+    /// Analyses `buf` (the block's samples in m/s², used as scratch) as window of `c`;
+    /// stores the report as the channel's latest and returns it.
+    ///
+    /// # Errors
+    /// The [`Skip`] reason when the window cannot be analysed (no shaft speed).
+    pub fn analyse(
+        &mut self,
+        c: &Channel,
+        buf: &mut [f32],
+        block: &Block,
+    ) -> Result<Arc<Latest>, Skip> {
+        let fs = block.sample_rate_hz;
         let (speed, source) = match c.speed {
             SpeedSource::Fixed { rpm } => (Speed::Known(rpm / 60.0), "fixed"),
-            SpeedSource::Tachometer { fallback_rpm } => match s.stats.shaft_speed() {
+            SpeedSource::Tachometer { fallback_rpm } => match block.shaft_speed_hz {
                 Some(hz) => (Speed::Known(hz), "tachometer"),
                 None => match fallback_rpm {
                     Some(rpm) => (Speed::Known(rpm / 60.0), "tachometer_fallback"),
-                    None => return c.skip(Skip::NoSpeed),
+                    None => return Err(Skip::NoSpeed),
                 },
             },
             SpeedSource::Estimate {
@@ -631,18 +719,21 @@ impl Worker {
         };
         self.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
         let mut work = c.work.lock().unwrap_or_else(|p| p.into_inner());
-        let late = monotonic_ns().saturating_sub(job.arrived_ns) > LATE_NS;
+        let late = block
+            .arrived_ns
+            .is_some_and(|a| monotonic_ns().saturating_sub(a) > LATE_NS);
         let plan = kurtogram_plan(work.1, self.kurtogram_every, late);
         let reuse = work.0.as_ref().filter(|_| plan != KurtogramPlan::Refresh);
         let reused = reuse.is_some();
         if reused && plan == KurtogramPlan::Defer {
             c.kurtogram_deferred.fetch_add(1, Ordering::Relaxed);
         }
-        // The window's buffer is refilled from the ring next time: the analysis may use
+        // The window's buffer is refilled before the next window: the analysis may use
         // it as its transform buffer rather than copy it.
+        let window_samples = buf.len();
         let r = self
             .analyzer
-            .analyze_consuming(&mut self.buf, fs, speed, &c.bearing, reuse);
+            .analyze_consuming(buf, fs, speed, &c.bearing, reuse);
         if reused {
             work.1 += 1;
         } else {
@@ -672,18 +763,16 @@ impl Worker {
             kurtogram_reused: reused,
         });
         let window_number = c.windows.fetch_add(1, Ordering::Relaxed) + 1;
-        let processing = t0.elapsed();
+        let processing = block.started.elapsed();
         let report = ChannelReport {
             channel: c.id.clone(),
             machine: c.machine.clone(),
             bearing: c.bearing_name.clone(),
             stream: c.stream.clone(),
             window_number,
-            time_unix_ms: SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map_or(0, |d| d.as_millis() as u64),
-            first_sample_index: first,
-            window_samples: self.buf.len(),
+            time_unix_ms: block.time_unix_ms,
+            first_sample_index: block.first_sample_index,
+            window_samples,
             sample_rate_hz: fs,
             shaft_hz: r.shaft_hz,
             shaft_rpm: r.shaft_hz * 60.0,
@@ -711,11 +800,13 @@ impl Worker {
                 evidence: r.verdict.evidence.clone(),
             },
             processing_ms: processing.as_secs_f64() * 1e3,
-            latency_ms: monotonic_ns().saturating_sub(job.arrived_ns) as f64 / 1e6,
+            latency_ms: block
+                .arrived_ns
+                .map_or(0.0, |a| monotonic_ns().saturating_sub(a) as f64 / 1e6),
         };
         let latest = Arc::new(Latest { report, envelope });
         *c.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(latest.clone());
-        self.sink.report(c, &latest);
+        Ok(latest)
     }
 }
 

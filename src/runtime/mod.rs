@@ -8,6 +8,7 @@
 //! thread is joined within the deadline, and the process exits 0.
 
 pub mod demo;
+pub mod replay;
 
 use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
 use crate::alarms::notify::{AlertmanagerSink, Notifier, WebhookSink, secret_key};

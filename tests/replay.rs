@@ -1,0 +1,195 @@
+//! `rotorwatch replay` through the real binary: the FEMTO run-to-failure records on the
+//! recordings' own clock, their timeline against the plain RMS reference rule, the alarm
+//! database it writes, and synthetic runs (an IMS-style folder of Gaussian noise, a FEMTO
+//! folder with a wrong internal time) that must stay quiet or be dated by file number.
+//! The FEMTO tests skip with a reason when the shared data is absent and fail under
+//! `ROTORWATCH_REQUIRE_DATA=1`.
+
+mod common;
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_rotorwatch");
+
+fn replay(args: &[&str], input: &Path, out: &Path) -> Value {
+    let o = Command::new(BIN)
+        .arg("replay")
+        .args(["--json", "-q", "--out"])
+        .arg(out)
+        .args(args)
+        .arg(input)
+        .output()
+        .expect("running rotorwatch replay");
+    assert!(
+        o.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).expect("the --json timeline")
+}
+
+fn rule<'a>(t: &'a Value, name: &str) -> &'a Value {
+    t["timeline"]["rules"]
+        .as_array()
+        .and_then(|r| r.iter().find(|r| r["rule"] == name))
+        .unwrap_or_else(|| panic!("no rule {name} in the timeline"))
+}
+
+fn lead(r: &Value, which: &str) -> Option<f64> {
+    r[which]["hours_before_end"].as_f64()
+}
+
+/// Both shared runs with the default rules and the reference rule: the reference is the
+/// one measured by hand (its third record in a row over mean + 3σ of the first 30), the
+/// defaults warn earlier on every run, never in the first 30 records, and every
+/// transition is dated by the recording.
+#[test]
+fn femto_runs_warn_earlier_than_the_plain_rms_rule() {
+    let Some(femto) = common::data("femto") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let mut leads = Vec::new();
+    let mut anchors = Vec::new();
+    for (run, anchor_record, first_day) in [
+        ("Bearing1_1", 1981, "2010-12-01"),
+        ("Bearing3_1", 496, "2011-04-07"),
+    ] {
+        let out = tmp.path().join(run);
+        let t = replay(&["--anchor"], &femto.join(run), &out);
+        let anchor = rule(&t, "anchor-rms-3sigma");
+        // The reference rule as measured by hand: alarm on the third record in a row
+        // (the first of the three is 1941 = 2.39 h and 494 = 0.06 h before the end).
+        assert_eq!(anchor["first_alert"]["record"], anchor_record, "{run}");
+        let a = lead(anchor, "first_alert").unwrap();
+        let overall = &t["timeline"]["overall"];
+        let l = lead(overall, "first_alert").expect("an alert before the end");
+        println!(
+            "{run}: first alert {l:.2} h before the end ({}), first danger {:?} h, reference {a:.2} h; \
+             overall episodes {}, flapping {}; early-warning episodes {}, flapping {}",
+            overall["first_alert"]["rule"],
+            lead(overall, "first_danger"),
+            overall["episodes"],
+            overall["flapping"],
+            rule(&t, "early-warning")["episodes"],
+            rule(&t, "early-warning")["flapping"],
+        );
+        assert!(
+            l > a,
+            "{run}: first alert {l} h, not earlier than the reference's {a} h"
+        );
+        for r in t["timeline"]["rules"].as_array().unwrap() {
+            assert_eq!(
+                r["alerts_in_baseline"], 0,
+                "{run}: {} rose in the first 30 records",
+                r["rule"]
+            );
+        }
+        assert_eq!(overall["alerts_in_baseline"], 0);
+        // Every transition lies on the recording's clock, and the database holds them.
+        let transitions = t["transitions"].as_array().unwrap();
+        assert!(!transitions.is_empty());
+        for e in transitions {
+            assert!(e["time"].as_str().unwrap().starts_with(first_day), "{e}");
+        }
+        let db = rusqlite::Connection::open(out.join("alarms.db")).unwrap();
+        let (n, min, max): (i64, i64, i64) = db
+            .query_row(
+                "SELECT count(*), min(time_ms), max(time_ms) FROM transitions",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+            )
+            .unwrap();
+        assert_eq!(n as usize, transitions.len(), "{run}: stored transitions");
+        let first = transitions.iter().map(|e| e["time_ms"].as_i64().unwrap());
+        assert_eq!(Some(min), first.clone().min());
+        assert_eq!(Some(max), first.max());
+        leads.push(l);
+        anchors.push(a);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        0.5 * (v[(n - 1) / 2] + v[n / 2])
+    };
+    let (ml, ma) = (median(&mut leads), median(&mut anchors));
+    println!(
+        "median lead {ml:.2} h against the reference's {ma:.2} h: {:.2}x",
+        ml / ma
+    );
+    // The goal of three times the reference's median lead is not met on these two runs
+    // (see the README); this guards what the defaults do reach.
+    assert!(ml >= 1.5 * ma, "median lead {ml} h, reference {ma} h");
+}
+
+/// Forty IMS-style snapshots of Gaussian noise (four channels, 1 s at 20 kHz, ten
+/// minutes apart) raise no alarm of any rule.
+#[test]
+fn a_healthy_ims_style_folder_raises_no_alarm() {
+    use std::io::Write;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("2nd_test");
+    std::fs::create_dir(&dir).unwrap();
+    // A small deterministic generator (xorshift) and Box-Muller.
+    let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut uniform = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for k in 0..40u32 {
+        let minutes = 32 + 10 * k;
+        let name = format!("2004.02.12.{:02}.{:02}.39", 10 + minutes / 60, minutes % 60);
+        let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(name)).unwrap());
+        for _ in 0..20_480 {
+            let row: Vec<String> = (0..4)
+                .map(|_| {
+                    let (u, v) = (uniform().max(1e-12), uniform());
+                    let g = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos();
+                    format!("{:.3}", 0.1 * g)
+                })
+                .collect();
+            writeln!(f, "{}", row.join("\t")).unwrap();
+        }
+    }
+    let t = replay(&[], &dir, &tmp.path().join("out"));
+    assert_eq!(t["kind"], "ims");
+    assert_eq!(t["records"], 40);
+    assert_eq!(t["first_time"], "2004-02-12T10:32:39.000Z");
+    let transitions = t["transitions"].as_array().unwrap();
+    assert!(transitions.is_empty(), "noise alarmed: {transitions:?}");
+}
+
+/// A FEMTO folder whose third record carries a time hours early (as Bearing1_1's
+/// acc_02121.csv does) is ordered by file number and that record dated from it.
+#[test]
+fn a_femto_record_with_a_wrong_time_is_dated_by_its_number() {
+    use std::io::Write;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("Bearing2_9");
+    std::fs::create_dir(&dir).unwrap();
+    for (n, (h, m, s)) in [
+        (1, (9, 0, 0)),
+        (2, (9, 0, 10)),
+        (3, (3, 1, 7)),
+        (5, (9, 0, 40)),
+    ] {
+        let mut f = std::fs::File::create(dir.join(format!("acc_{n:05}.csv"))).unwrap();
+        for i in 0..2560 {
+            let us = 1e6 * f64::from(i) / 25_600.0;
+            let x = (f64::from(i) * 0.37).sin() * 0.5 + (f64::from(i) * 1.91).cos() * 0.2;
+            writeln!(f, "{h},{m},{s},{us:.4e},{x:.3},{:.3}", -x).unwrap();
+        }
+    }
+    let t = replay(&[], &dir, &tmp.path().join("out"));
+    assert_eq!(t["kind"], "femto");
+    assert_eq!(t["clock_repairs"], serde_json::json!([3]));
+    assert_eq!(t["first_time"], "1970-01-01T09:00:00.000Z");
+    assert_eq!(t["last_time"], "1970-01-01T09:00:40.000Z");
+    // Condition 2 of the challenge (1650 r/min) from the folder's name.
+    let cfg = std::fs::read_to_string(tmp.path().join("out/config.toml")).unwrap();
+    assert!(cfg.contains("rpm = 1650.0"), "{cfg}");
+}

@@ -9,6 +9,7 @@
 
 pub mod demo;
 pub mod signatures;
+pub mod replay;
 
 use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
 use crate::alarms::notify::{ALERTMANAGER, AlertmanagerSink, Notifier, WebhookSink, secret_key};

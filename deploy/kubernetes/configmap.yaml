@@ -21,7 +21,12 @@ data:
 
     [http]
     # Prometheus on another host must reach /metrics: listen beyond loopback, and let the
-    # host's firewall admit only the monitoring network. No endpoint here changes state.
+    # host's firewall admit only the monitoring network. Reads need no token; the endpoints
+    # that change state do: acknowledging an alarm (POST /api/v1/alarms/{id}/ack, right
+    # "ack"), resetting a channel's baselines (POST .../baseline/reset, right "baseline") and
+    # resuming a paused notification sink (POST /api/v1/notifications/{sink}/resume, "ack").
+    # Without a token configured ([[alarms.tokens]] or ROTORWATCH_API_TOKEN, 16 characters or
+    # more) they answer 401.
     bind = "0.0.0.0:8080"
 
     [analysis]
@@ -52,3 +57,26 @@ data:
     bearing = "cwru-6203"
     unit = "g"
     speed = { source = "tachometer", fallback_rpm = 1797 }
+
+    # Alarm notifications (uncomment to use). A webhook sink retries a failure (no answer, a
+    # 5xx, 408, 425 or 429) at most 5 s apart until max_age_s, then keeps it as a dead letter;
+    # a refusal (any other 4xx) after max_refusals attempts, so that the notifications behind
+    # it keep flowing. A 410 Gone means "this receiver is gone for good, stop sending": the
+    # sink is paused, not deleted — its notifications wait in the outbox, a warning is logged,
+    # rotorwatch_notification_sink_paused{sink} is 1 and GET /api/v1/notifications shows it
+    # paused, until `rotorwatch notifications resume <sink> --config <this file>` or
+    # POST /api/v1/notifications/<sink>/resume sends what waited, oldest first.
+    #
+    # [[alarms.webhooks]]
+    # name = "ops"
+    # url = "https://hooks.example.net/rotorwatch"
+    # secret_env = "ROTORWATCH_WEBHOOK_SECRET"
+    # timeout_ms = 5000
+    # max_age_s = 86400
+    # max_refusals = 3
+    #
+    # History kept in the alarm database (pending notifications are never deleted):
+    # [alarms]
+    # retain_days = 400
+    # retain_transitions = 1000000
+    # retain_notifications = 1000000

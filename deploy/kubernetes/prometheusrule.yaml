@@ -75,3 +75,34 @@ spec:
           annotations:
             summary: "rotorwatch on {{ $labels.instance }} skips windows of channel {{ $labels.channel }}"
             description: "Windows were due but the analysis pool was busy: give the daemon more cores or analysis threads, or a longer hop."
+    - name: rotorwatch.notifications
+      rules:
+        # A notification was given up (a dead letter): its receiver refused it, or did not
+        # take it within max_age_s. GET /api/v1/notifications lists the dead letters.
+        - alert: RotorwatchNotificationDeadLettered
+          expr: max by (instance) (delta(rotorwatch_outbox_dead_letters[1h])) > 0
+          labels:
+            severity: critical
+          annotations:
+            summary: "rotorwatch at {{ $labels.instance }} gave up notifications"
+            description: "{{ $value | printf \"%.0f\" }} notification(s) of {{ $labels.instance }} became dead letters in the last hour: an alarm did not reach its receiver. GET /api/v1/notifications shows them and why."
+
+        # Notifications wait: a receiver is down or slow, or a sink is paused.
+        - alert: RotorwatchOutboxStuck
+          expr: max by (instance) (rotorwatch_outbox_oldest_undelivered_age_seconds) > 600
+          for: 5m
+          labels:
+            severity: critical
+          annotations:
+            summary: "notifications of {{ $labels.instance }} wait for delivery"
+            description: "The oldest undelivered notification of {{ $labels.instance }} is {{ $value | humanizeDuration }} old: alarms are not reaching their receivers."
+
+        # A receiver answered 410 Gone: nothing is sent to that sink until it is resumed.
+        - alert: RotorwatchNotificationSinkPaused
+          expr: max by (instance) (rotorwatch_notification_sinks_paused) > 0
+          for: 1m
+          labels:
+            severity: critical
+          annotations:
+            summary: "a notification sink of {{ $labels.instance }} is paused"
+            description: "{{ $value | printf \"%.0f\" }} sink(s) of {{ $labels.instance }} answered 410 Gone and are paused; their notifications wait. rotorwatch_notification_sink_paused names them; resume with POST /api/v1/notifications/<sink>/resume or rotorwatch notifications resume <sink>."

@@ -160,3 +160,66 @@ tests:
             exp_annotations:
               summary: "rotorwatch on host1:8080 skips windows of channel c1"
               description: "Windows were due but the analysis pool was busy: give the daemon more cores or analysis threads, or a longer hop."
+
+  # A dead letter at minute 3: the alert fires at once and stays for the hour.
+  - interval: 1m
+    input_series:
+      - series: 'rotorwatch_outbox_dead_letters{instance="host1:8080",job="rotorwatch"}'
+        values: "0 0 0 1 1 1 1 1"
+      - series: 'rotorwatch_outbox_dead_letters{instance="host2:8080",job="rotorwatch"}'
+        values: "2 2 2 2 2 2 2 2"
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: RotorwatchNotificationDeadLettered
+        exp_alerts: []
+      - eval_time: 5m
+        alertname: RotorwatchNotificationDeadLettered
+        exp_alerts:
+          - exp_labels:
+              severity: critical
+              instance: host1:8080
+            exp_annotations:
+              summary: "rotorwatch at host1:8080 gave up notifications"
+              description: "1 notification(s) of host1:8080 became dead letters in the last hour: an alarm did not reach its receiver. GET /api/v1/notifications shows them and why."
+
+  # The oldest undelivered notification ages past ten minutes, for five.
+  - interval: 1m
+    input_series:
+      - series: 'rotorwatch_outbox_oldest_undelivered_age_seconds{instance="host1:8080",job="rotorwatch"}'
+        values: "0+60x20"
+      - series: 'rotorwatch_outbox_oldest_undelivered_age_seconds{instance="host2:8080",job="rotorwatch"}'
+        values: "0x20"
+    alert_rule_test:
+      - eval_time: 14m
+        alertname: RotorwatchOutboxStuck
+        exp_alerts: []
+      - eval_time: 16m
+        alertname: RotorwatchOutboxStuck
+        exp_alerts:
+          - exp_labels:
+              severity: critical
+              instance: host1:8080
+            exp_annotations:
+              summary: "notifications of host1:8080 wait for delivery"
+              description: "The oldest undelivered notification of host1:8080 is 16m 0s old: alarms are not reaching their receivers."
+
+  # A sink paused by 410 Gone for over a minute.
+  - interval: 1m
+    input_series:
+      - series: 'rotorwatch_notification_sinks_paused{instance="host1:8080",job="rotorwatch"}'
+        values: "0 0 1 1 1 1"
+      - series: 'rotorwatch_notification_sinks_paused{instance="host2:8080",job="rotorwatch"}'
+        values: "0 0 0 0 0 0"
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: RotorwatchNotificationSinkPaused
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: RotorwatchNotificationSinkPaused
+        exp_alerts:
+          - exp_labels:
+              severity: critical
+              instance: host1:8080
+            exp_annotations:
+              summary: "a notification sink of host1:8080 is paused"
+              description: "1 sink(s) of host1:8080 answered 410 Gone and are paused; their notifications wait. rotorwatch_notification_sink_paused names them; resume with POST /api/v1/notifications/<sink>/resume or rotorwatch notifications resume <sink>."

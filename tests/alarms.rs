@@ -290,7 +290,10 @@ fn check_deliveries(got: &Received, committed: &[Value]) {
         unique.len(),
         want.len()
     );
-    assert!(unique.iter().all(|id| want.contains(*id)));
+    assert!(
+        unique.iter().all(|id| want.contains(*id)),
+        "received {unique:?}, committed {want:?}"
+    );
     for (ch, ids) in &got.by_channel {
         let mut sorted = ids.clone();
         sorted.dedup();

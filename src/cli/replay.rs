@@ -195,9 +195,13 @@ fn default_config(args: &ReplayArgs, run: &Run, out: &Path) -> Result<ServeConfi
             sample_rate_hz: first.sample_rate_hz.as_ref().map(|s| s.value).or(rate),
             max_frame_samples: samples.clamp(1, 1 << 20),
             stale_after_ms: 60_000,
+            mode: crate::config::StreamMode::Continuous,
+            burst_period_s: None,
+            max_burst_samples: 1 << 20,
         }],
         channels,
         alarms: AlarmsConfig::default(),
+        history: Default::default(),
         signatures: crate::signatures::LibrarySpec::default(),
     })
 }

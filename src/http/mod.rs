@@ -1097,10 +1097,11 @@ async fn notifications(
 async fn resume_sink(
     State(s): State<Shared>,
     Path(sink): Path<String>,
+    peer: Option<axum::Extension<Peer>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
-    let who = match authorize(&s, &headers, "ack") {
+    let who = match authorize(&s, &headers, peer.map(|p| p.0.0.ip()), "ack") {
         Ok(w) => w,
         Err(r) => return r,
     };

@@ -823,7 +823,7 @@ pub fn alarm_limits(kind: &crate::alarms::rules::RuleKind) -> Vec<AlarmLimit> {
                     FAMILIES.get(i).copied().unwrap_or(""),
                     1.0,
                 ),
-                None => return Vec::new(),
+                Some(Indicator::BandKurtosis | Indicator::Evidence) | None => return Vec::new(),
             };
             vec![
                 limit(metric, defect, "alert", alert * scale),

@@ -163,19 +163,12 @@ pub struct StreamHandle {
 }
 
 impl StreamHandle {
-    /// Copies the newest `out.len()` samples of `channel` (see [`ChannelRing::copy_latest`]).
-    fn copy_latest(&self, channel: usize, out: &mut [f32]) -> Option<u64> {
+    /// Copies the newest `out.len()` samples of `channel` (m/s²) into `out`; returns the
+    /// stream sample index of `out[0]`, or `None` while the ring holds fewer (see
+    /// [`ChannelRing::copy_latest`]).
+    pub fn copy_latest(&self, channel: usize, out: &mut [f32]) -> Option<u64> {
         let rings = self.rings.lock().unwrap_or_else(|p| p.into_inner());
         rings.get(channel)?.copy_latest(out)
-    }
-}
-
-impl StreamHandle {
-    /// Copies the newest `out.len()` samples of channel `index` of the stream (m/s²) into
-    /// `out`; returns the stream sample index of `out[0]`, or `None` while the ring holds
-    /// fewer.
-    pub fn copy_latest(&self, index: usize, out: &mut [f32]) -> Option<u64> {
-        self.ingest.copy_latest(index, out)
     }
 }
 

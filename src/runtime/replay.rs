@@ -578,6 +578,13 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
             sinks: Vec::new(),
             alertmanager_lease: None,
             wake: Arc::new(tokio::sync::Notify::new()),
+            retention: crate::alarms::store::Retention {
+                max_age: std::time::Duration::from_secs(
+                    cfg.alarms.retain_days.saturating_mul(86_400),
+                ),
+                transitions: cfg.alarms.retain_transitions,
+                notifications: cfg.alarms.retain_notifications,
+            },
         },
         hook,
         clock,

@@ -53,6 +53,9 @@ pub struct AlarmView {
     pub since_ms: i64,
     /// The last transition's message.
     pub message: String,
+    /// The limits the rule applies now (rules with a numeric limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<super::rules::LimitLines>,
 }
 
 /// What the engine shares with the HTTP side and the metrics.
@@ -169,6 +172,7 @@ impl AlarmEngine {
                         } else {
                             "restored from the alarm database".into()
                         },
+                        limits: None,
                     },
                 });
             }
@@ -177,7 +181,7 @@ impl AlarmEngine {
         info!(alarms = slots.len(), active = restored, "alarms restored");
         let shared = Arc::new(AlarmShared::default());
         *shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
-            slots.iter().map(|s| s.view.clone()).collect();
+            slots.iter().map(Slot::published).collect();
         for s in &slots {
             hook(&s.view, false);
         }
@@ -274,6 +278,16 @@ struct Slot {
     rule: Rule,
     state: AlarmState,
     view: AlarmView,
+}
+
+impl Slot {
+    /// Its view with the limits the rule applies now.
+    fn published(&self) -> AlarmView {
+        AlarmView {
+            limits: self.rule.limit_lines(),
+            ..self.view.clone()
+        }
+    }
 }
 
 struct Engine {
@@ -590,7 +604,7 @@ impl Engine {
 
     fn publish(&self) {
         *self.shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
-            self.slots.iter().map(|s| s.view.clone()).collect();
+            self.slots.iter().map(Slot::published).collect();
     }
 
     fn ack(&mut self, id: i64, who: &str) -> Result<Option<AlarmView>, String> {

@@ -659,12 +659,89 @@ pub struct Rule {
     pub baseline: Baseline,
 }
 
+/// The limits a rule currently applies to its indicator, for drawing on a trend.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LimitLines {
+    /// The indicator (see [`Indicator::NAMES`]).
+    pub indicator: String,
+    /// `limit`, `iso20816` or `baseline`.
+    pub source: &'static str,
+    /// Alert limit (absent while a baseline learns).
+    pub alert: Option<f64>,
+    /// Danger limit (absent while a baseline learns).
+    pub danger: Option<f64>,
+    /// ISO 20816-3 zone boundaries A/B, B/C, C/D, mm/s (ISO rules).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zones: Option<[f64; 3]>,
+    /// The learnt mean and standard deviation (baseline rules once learnt).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<[f64; 2]>,
+    /// Windows learnt of those needed (baseline rules).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learnt: Option<[u32; 2]>,
+}
+
 impl Rule {
     /// A rule from a validated spec.
     pub fn new(spec: RuleSpec) -> Rule {
         Rule {
             spec,
             baseline: Baseline::default(),
+        }
+    }
+
+    /// The limits this rule applies now; `None` for rules without a numeric limit
+    /// (verdict, sensor).
+    pub fn limit_lines(&self) -> Option<LimitLines> {
+        let line = |indicator: &str, source, alert, danger| LimitLines {
+            indicator: indicator.to_string(),
+            source,
+            alert,
+            danger,
+            zones: None,
+            baseline: None,
+            learnt: None,
+        };
+        match &self.spec.kind {
+            RuleKind::Limit {
+                indicator,
+                alert,
+                danger,
+            } => Some(line(indicator, "limit", Some(*alert), Some(*danger))),
+            RuleKind::Iso20816 { group, support } => {
+                let zones = iso20816_zones(*group, support == "flexible")?;
+                Some(LimitLines {
+                    zones: Some(zones),
+                    ..line(
+                        "velocity_rms_mm_s",
+                        "iso20816",
+                        Some(zones[1]),
+                        Some(zones[2]),
+                    )
+                })
+            }
+            RuleKind::Baseline {
+                indicator,
+                windows,
+                k_alert,
+                k_danger,
+            } => {
+                let b = &self.baseline;
+                let learnt = Some([b.n.min(*windows), *windows]);
+                if b.n < *windows {
+                    return Some(LimitLines {
+                        learnt,
+                        ..line(indicator, "baseline", None, None)
+                    });
+                }
+                let l = b.limits(*k_alert, *k_danger, self.spec.hysteresis);
+                Some(LimitLines {
+                    baseline: Some([b.mean, b.sigma()]),
+                    learnt,
+                    ..line(indicator, "baseline", Some(l.alert), Some(l.danger))
+                })
+            }
+            RuleKind::Verdict { .. } | RuleKind::Sensor => None,
         }
     }
 

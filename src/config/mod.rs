@@ -376,6 +376,15 @@ pub struct ChannelConfig {
     /// A fixed demodulation band for this channel, Hz.
     #[serde(default)]
     pub band_hz: Option<[f64; 2]>,
+    /// The site of its machine, for grouping in the viewer (optional).
+    #[serde(default)]
+    pub site: String,
+    /// The measurement point on the machine, such as "NDE bearing" (optional).
+    #[serde(default)]
+    pub point: String,
+    /// The sensor's direction at that point: "horizontal", "vertical", "axial" (optional).
+    #[serde(default)]
+    pub direction: String,
 }
 
 fn default_unit() -> Unit {
@@ -462,6 +471,14 @@ impl ServeConfig {
                 fallback_rpm: Some(600.0),
             },
             band_hz: None,
+            site: "demo-site".into(),
+            point: if index == 0 {
+                "DE bearing"
+            } else {
+                "NDE bearing"
+            }
+            .into(),
+            direction: "radial".into(),
         };
         ServeConfig {
             data_dir: default_data_dir(),

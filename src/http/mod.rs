@@ -1,9 +1,17 @@
 //! The HTTP API (axum): health and readiness, channels and their latest reports, spectra
-//! with defect-frequency markers, the OpenAPI document, and `/metrics`.
+//! with defect-frequency markers, waveforms, the OpenAPI document, and `/metrics`.
+//!
+//! The built-in viewer (`/`, `index.html`) draws its charts with uPlot (MIT, by Leon
+//! Sorokin, vendored under `vendor/` with its licence and embedded in the binary): about
+//! 50 KB, no dependencies, canvas-drawn and fast with 65,536-point series, and the library
+//! of Grafana's time-series panels. A hand-written canvas engine would need its own axes,
+//! ticks, zoom and cursor code; the heavier libraries are several times its size.
 //!
 //! Every error is JSON, `{"error": {"code": "...", "message": "..."}}`, with the status
 //! that fits: 404 for an unknown channel or path, 400 for a bad query parameter, 404
 //! `no_data` for a channel that has no analysed window yet.
+
+pub mod palette;
 
 use crate::alarms::engine::{AlarmShared, Request};
 use crate::alarms::notify::{now_ms, parse_rfc3339};
@@ -107,10 +115,49 @@ impl IntoResponse for ApiError {
 
 type Shared = Arc<AppState>;
 
+/// A router that keeps the list of its paths, served at `GET /api/v1/routes` so that a
+/// client (the viewer) learns which features this daemon has from the routes themselves.
+struct Listed {
+    router: Router<Shared>,
+    paths: Vec<&'static str>,
+}
+
+impl Listed {
+    fn new() -> Listed {
+        Listed {
+            router: Router::new(),
+            paths: Vec::new(),
+        }
+    }
+
+    fn route(mut self, path: &'static str, handler: axum::routing::MethodRouter<Shared>) -> Self {
+        self.paths.push(path);
+        self.router = self.router.route(path, handler);
+        self
+    }
+
+    /// The router with `GET /api/v1/routes` added.
+    fn finish(self) -> Router<Shared> {
+        let mut paths = self.paths;
+        paths.push("/api/v1/routes");
+        let list = Arc::new(json!({ "routes": paths }));
+        self.router.route(
+            "/api/v1/routes",
+            get(move || {
+                let list = list.clone();
+                async move { Json((*list).clone()) }
+            }),
+        )
+    }
+}
+
 /// The router with every route.
 pub fn router(state: Shared) -> Router {
-    Router::new()
+    Listed::new()
         .route("/", get(index))
+        .route("/vendor/uPlot.iife.min.js", get(uplot_js))
+        .route("/vendor/uPlot.min.css", get(uplot_css))
+        .route("/vendor/uPlot.LICENSE", get(uplot_licence))
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
@@ -124,6 +171,8 @@ pub fn router(state: Shared) -> Router {
         .route("/api/v1/alarms/{id}/ack", post(ack))
         .route("/api/v1/channels/{id}/baseline/reset", post(baseline_reset))
         .route("/api/v1/notifications", get(notifications))
+        .route("/api/v1/channels/{id}/waveform", get(waveform))
+        .finish()
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .fallback(not_found)
         .with_state(state)
@@ -140,8 +189,33 @@ async fn not_found(uri: axum::http::Uri) -> ApiError {
     )
 }
 
+/// The viewer's page with the palette filled in.
+static INDEX: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    include_str!("index.html").replace("/*PALETTE*/null", &palette::json())
+});
+
 async fn index() -> Html<&'static str> {
-    Html(include_str!("index.html"))
+    Html(INDEX.as_str())
+}
+
+async fn uplot_js() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
+        include_str!("vendor/uPlot.iife.min.js"),
+    )
+        .into_response()
+}
+
+async fn uplot_licence() -> &'static str {
+    include_str!("vendor/uPlot.LICENSE")
+}
+
+async fn uplot_css() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/css; charset=utf-8")],
+        include_str!("vendor/uPlot.min.css"),
+    )
+        .into_response()
 }
 
 async fn healthz(State(s): State<Shared>) -> Json<Value> {
@@ -218,6 +292,10 @@ fn summary(s: &AppState, c: &Channel) -> Value {
     json!({
         "id": c.id,
         "machine": c.machine,
+        "site": c.place[0],
+        "point": c.place[1],
+        "direction": c.place[2],
+        "unit": c.unit,
         "bearing": c.bearing_name,
         "stream": stream_status(s, c),
         "index": c.index,
@@ -247,6 +325,10 @@ async fn channel(State(s): State<Shared>, Path(id): Path<String>) -> Result<Json
     Ok(Json(json!({
         "id": c.id,
         "machine": c.machine,
+        "site": c.place[0],
+        "point": c.place[1],
+        "direction": c.place[2],
+        "unit": c.unit,
         "bearing": c.bearing_name,
         "stream": stream_status(&s, c),
         "index": c.index,
@@ -291,16 +373,21 @@ async fn spectrum(
         .monitor
         .channel(&id)
         .ok_or_else(|| ApiError::unknown_channel(&id))?;
-    if let Some(k) = q
-        .keys()
-        .find(|k| !matches!(k.as_str(), "kind" | "harmonics"))
-    {
+    if let Some(k) = q.keys().find(|k| {
+        !matches!(
+            k.as_str(),
+            "kind" | "harmonics" | "from_hz" | "to_hz" | "points"
+        )
+    }) {
         return Err(ApiError::new(
             StatusCode::BAD_REQUEST,
             "bad_parameter",
-            format!("unknown query parameter {k:?}; use kind=raw|envelope and harmonics=1..20"),
+            format!(
+                "unknown query parameter {k:?}; use kind=raw|envelope, harmonics=1..20, from_hz, to_hz and points=16..{MAX_POINTS}"
+            ),
         ));
     }
+    let range = Range::parse(&q)?;
     let kind = q.get("kind").map_or("raw", |k| k.as_str());
     if !matches!(kind, "raw" | "envelope") {
         return Err(ApiError::new(
@@ -333,7 +420,10 @@ async fn spectrum(
         let (monitor, channel) = (s.monitor.clone(), c.clone());
         let formed = tokio::task::spawn_blocking(move || {
             let mut fft = RAW_FFT.lock().unwrap_or_else(|p| p.into_inner());
-            monitor.raw_spectrum(&channel, &mut fft)
+            let (amplitude, df, first) = monitor.raw_amplitude(&channel, &mut fft)?;
+            let mut view = crate::monitor::report::raw_view(&[], df);
+            (view.frequency_hz, view.values) = range.reduce(&amplitude, df);
+            Some((view, first))
         })
         .await
         .map_err(|e| {
@@ -368,6 +458,16 @@ async fn spectrum(
         })?;
         (view, latest.report.first_sample_index)
     };
+    // The envelope spectrum is kept as served (peak-held); its range is cut from that.
+    let cut;
+    let view = if raw.is_none() && range.is_set() {
+        let mut v = view.clone();
+        (v.frequency_hz, v.values) = range.cut(&view.frequency_hz, &view.values);
+        cut = v;
+        &cut
+    } else {
+        view
+    };
     let max_hz = view
         .frequency_hz
         .last()
@@ -384,10 +484,169 @@ async fn spectrum(
         "sample_rate_hz": r.sample_rate_hz,
         "shaft_hz": r.shaft_hz,
         "resolution_hz": view.resolution_hz,
+        "range_hz": [range.from_hz, range.to_hz.min(max_hz)],
         "band_hz": view.band_hz,
         "frequency_hz": view.frequency_hz,
         "values": view.values,
         "markers": markers(&r.defect_frequencies_hz, harmonics, max_hz),
+    })))
+}
+
+/// Largest number of points of a spectrum or waveform answer.
+pub const MAX_POINTS: usize = 65_536;
+
+/// The frequency range and point count a spectrum request asks for.
+#[derive(Debug, Clone, Copy)]
+struct Range {
+    from_hz: f64,
+    to_hz: f64,
+    points: usize,
+}
+
+impl Range {
+    fn parse(q: &HashMap<String, String>) -> Result<Range, ApiError> {
+        let hz = |name: &str| -> Result<Option<f64>, ApiError> {
+            q.get(name)
+                .map(|v| match v.parse::<f64>() {
+                    Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+                    _ => Err(bad_param(format!(
+                        "{name}={v:?}; use a frequency in Hz, 0 or more"
+                    ))),
+                })
+                .transpose()
+        };
+        let from_hz = hz("from_hz")?.unwrap_or(0.0);
+        let to_hz = hz("to_hz")?.unwrap_or(f64::INFINITY);
+        if to_hz <= from_hz {
+            return Err(bad_param(format!(
+                "to_hz={to_hz} is not above from_hz={from_hz}"
+            )));
+        }
+        let points = match q.get("points") {
+            None => crate::monitor::report::SPECTRUM_POINTS,
+            Some(v) => match v.parse::<usize>() {
+                Ok(n) if (16..=MAX_POINTS).contains(&n) => n,
+                _ => {
+                    return Err(bad_param(format!(
+                        "points={v:?}; use a whole number from 16 to {MAX_POINTS}"
+                    )));
+                }
+            },
+        };
+        Ok(Range {
+            from_hz,
+            to_hz,
+            points,
+        })
+    }
+
+    fn is_set(&self) -> bool {
+        self.from_hz > 0.0 || self.to_hz.is_finite()
+    }
+
+    /// The bins of `values` (bin k at k·df) in the range, peak-held to at most `points`.
+    fn reduce(&self, values: &[f32], df: f64) -> (Vec<f32>, Vec<f32>) {
+        let lo = ((self.from_hz / df).floor() as usize).min(values.len());
+        let hi = ((self.to_hz / df).ceil().min(values.len() as f64 - 1.0) as usize + 1)
+            .clamp(lo, values.len());
+        let (mut f, v) = crate::monitor::report::peak_hold(&values[lo..hi], df, self.points);
+        let offset = (lo as f64 * df) as f32;
+        for x in &mut f {
+            *x += offset;
+        }
+        (f, v)
+    }
+
+    /// The points of a served spectrum in the range, peak-held to at most `points`.
+    fn cut(&self, f: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let inside: Vec<usize> = (0..f.len())
+            .filter(|&i| (self.from_hz..=self.to_hz).contains(&f64::from(f[i])))
+            .collect();
+        let group = inside.len().div_ceil(self.points).max(1);
+        let mut fo = Vec::new();
+        let mut vo = Vec::new();
+        for chunk in inside.chunks(group) {
+            let best = chunk
+                .iter()
+                .copied()
+                .fold(chunk[0], |b, i| if v[i] > v[b] { i } else { b });
+            fo.push(f[best]);
+            vo.push(v[best]);
+        }
+        (fo, vo)
+    }
+}
+
+/// The newest window of a channel's samples, in m/s²: the whole window, or the part
+/// `from_s..to_s` seconds into it, as at most `points` buckets, each the minimum and the
+/// maximum of its samples (a bucket of one sample is that sample twice).
+async fn waveform(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Result<Json<Value>, ApiError> {
+    let c = s
+        .monitor
+        .channel(&id)
+        .ok_or_else(|| ApiError::unknown_channel(&id))?;
+    check_params(&q, &["points", "from_s", "to_s"])?;
+    let points = match q.get("points") {
+        None => 4096,
+        Some(v) => match v.parse::<usize>() {
+            Ok(n) if (16..=MAX_POINTS).contains(&n) => n,
+            _ => {
+                return Err(bad_param(format!(
+                    "points={v:?}; use a whole number from 16 to {MAX_POINTS}"
+                )));
+            }
+        },
+    };
+    let secs = |name: &str| -> Result<Option<f64>, ApiError> {
+        q.get(name)
+            .map(|v| match v.parse::<f64>() {
+                Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+                _ => Err(bad_param(format!(
+                    "{name}={v:?}; use seconds into the window, 0 or more"
+                ))),
+            })
+            .transpose()
+    };
+    let (from_s, to_s) = (secs("from_s")?, secs("to_s")?);
+    let (x, fs, first) = s.monitor.latest_waveform(c).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_data",
+            format!("channel {id:?}: its ring holds no whole window yet"),
+        )
+    })?;
+    let n = x.len();
+    let lo = from_s.map_or(0, |t| ((t * fs).floor() as usize).min(n));
+    let hi = to_s.map_or(n, |t| ((t * fs).ceil() as usize).min(n));
+    if hi <= lo {
+        return Err(bad_param(format!(
+            "the range {lo}..{hi} of the {n} samples is empty; to_s must be above from_s"
+        )));
+    }
+    let part = &x[lo..hi];
+    let group = part.len().div_ceil(points).max(1);
+    let mut time_s = Vec::with_capacity(part.len() / group + 1);
+    let mut min = Vec::with_capacity(part.len() / group + 1);
+    let mut max = Vec::with_capacity(part.len() / group + 1);
+    for (g, chunk) in part.chunks(group).enumerate() {
+        time_s.push(((lo + g * group) as f64 / fs) as f32);
+        min.push(chunk.iter().copied().fold(f32::INFINITY, f32::min));
+        max.push(chunk.iter().copied().fold(f32::NEG_INFINITY, f32::max));
+    }
+    Ok(Json(json!({
+        "channel": c.id,
+        "unit": "m/s^2",
+        "sample_rate_hz": fs,
+        "first_sample_index": first,
+        "window_samples": n,
+        "samples_per_point": group,
+        "time_s": time_s,
+        "min": min,
+        "max": max,
     })))
 }
 

@@ -83,6 +83,10 @@ pub struct Channel {
     pub id: String,
     /// Machine.
     pub machine: String,
+    /// Site, measurement point and direction (each may be empty).
+    pub place: [String; 3],
+    /// The published unit.
+    pub unit: crate::config::Unit,
     /// Bearing name.
     pub bearing_name: String,
     /// Stream name.
@@ -336,6 +340,8 @@ impl Monitor {
             channels.push(Arc::new(Channel {
                 id: c.id.clone(),
                 machine: c.machine.clone(),
+                place: [c.site.clone(), c.point.clone(), c.direction.clone()],
+                unit: c.unit,
                 bearing_name: c.bearing.clone(),
                 stream: c.stream.clone(),
                 stream_index,
@@ -434,12 +440,26 @@ impl Monitor {
     /// samples takes about a millisecond). `None` until the ring holds a window and the
     /// stream's sample rate is known.
     pub fn raw_spectrum(&self, c: &Channel, fft: &mut FftEngine) -> Option<(SpectrumView, u64)> {
+        let (amplitude, df, first) = self.raw_amplitude(c, fft)?;
+        Some((report::raw_view(&amplitude, df), first))
+    }
+
+    /// The full-resolution Hann amplitude spectrum of the newest window of `c` in its
+    /// ring: (bins, bin spacing in Hz, stream sample index of the window's first sample).
+    pub fn raw_amplitude(&self, c: &Channel, fft: &mut FftEngine) -> Option<(Vec<f32>, f64, u64)> {
+        let (x, fs, first) = self.latest_waveform(c)?;
+        let amplitude = amplitude_spectrum(fft, &x);
+        Some((amplitude, fs / x.len() as f64, first))
+    }
+
+    /// The newest window of `c` in its ring, in m/s²: (samples, sample rate in Hz,
+    /// stream sample index of the first sample).
+    pub fn latest_waveform(&self, c: &Channel) -> Option<(Vec<f32>, f64, u64)> {
         let s = self.streams.get(c.stream_index)?;
         let fs = s.stats.snapshot_rate()?;
         let mut x = vec![0f32; self.window];
         let first = s.ingest.copy_latest(c.index, &mut x)?;
-        let amplitude = amplitude_spectrum(fft, &x);
-        Some((report::raw_view(&amplitude, fs / x.len() as f64), first))
+        Some((x, fs, first))
     }
 
     /// Windows waiting for an analysis thread.

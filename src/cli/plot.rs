@@ -1,11 +1,14 @@
 //! `--plot`: the amplitude spectrum and the squared envelope spectrum of a block, with the
-//! defect frequencies and their harmonics marked, as SVG or PNG (plotters).
+//! defect frequencies and their harmonics marked and labelled, as SVG or PNG (plotters),
+//! in the viewer's palette ([`crate::http::palette`]).
 
 use super::analyze::Prepared;
 use crate::bearing::Family;
 use crate::diagnosis::Report;
 use crate::dsp::FftEngine;
 use crate::dsp::spectrum::amplitude_spectrum;
+use crate::http::palette;
+use crate::monitor::report::family_id;
 use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use std::path::Path;
@@ -40,13 +43,38 @@ fn ensure_font() -> Result<()> {
         .map_err(|e| anyhow!(e))
 }
 
-const FAMILY_COLOURS: [(Family, RGBColor); 5] = [
-    (Family::Ftf, RGBColor(148, 103, 189)),
-    (Family::Bsf, RGBColor(44, 160, 44)),
-    (Family::TwoBsf, RGBColor(23, 190, 207)),
-    (Family::Bpfo, RGBColor(214, 39, 40)),
-    (Family::Bpfi, RGBColor(255, 127, 14)),
-];
+fn colour(hex: &str) -> RGBColor {
+    let (r, g, b) = palette::rgb(hex);
+    RGBColor(r, g, b)
+}
+
+fn family_colour(f: Family) -> RGBColor {
+    colour(palette::family(family_id(f)))
+}
+
+/// A tick label without float noise: three significant digits ("0.0001", never
+/// "9.999999999e-5"), an exponent only for very small or large values.
+pub fn tick(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return "0".into();
+    }
+    let a = v.abs();
+    let digits = |x: f64| {
+        let d = (2 - x.abs().log10().floor() as i32).max(0) as usize;
+        let t = format!("{x:.d$}");
+        if t.contains('.') {
+            t.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            t
+        }
+    };
+    if !(1e-4..1e6).contains(&a) {
+        let e = (a.log10() / 3.0).floor() as i32 * 3;
+        format!("{}e{e}", digits(v / 10f64.powi(e)))
+    } else {
+        digits(v)
+    }
+}
 
 /// Draws the plot of one block to `target` (.svg or .png).
 ///
@@ -139,11 +167,13 @@ where
     chart
         .configure_mesh()
         .x_desc("frequency (Hz)")
-        .y_desc(format!("amplitude ({unit})"))
+        .y_desc(format!("amplitude ({unit}, Hann; 0 Hz left out)"))
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(e)?;
     chart
-        .draw_series(LineSeries::new(amp.iter().copied(), RGBColor(31, 119, 180)))
+        .draw_series(LineSeries::new(amp.iter().copied(), colour(palette::TRACE)))
         .map_err(e)?;
     if let Some(b) = report.chosen_band() {
         let band = b.ses.band;
@@ -187,7 +217,8 @@ where
         .map(|(k, v)| (k as f64 * ses.df_hz, f64::from(*v)))
         .take_while(|(hz, _)| *hz <= fmax)
         .collect();
-    let smax = pts.iter().map(|v| v.1).fold(1e-12, f64::max) * 1.1;
+    // Headroom above the highest line for the three rows of cursor labels.
+    let smax = pts.iter().map(|v| v.1).fold(1e-12, f64::max) * 1.3;
     let mut chart = ChartBuilder::on(&bottom)
         .caption(
             format!(
@@ -204,10 +235,51 @@ where
     chart
         .configure_mesh()
         .x_desc("frequency (Hz)")
-        .y_desc("SES (relative)")
+        .y_desc("SES (relative power)")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(e)?;
-    for (family, colour) in FAMILY_COLOURS {
+    // Cursor labels with harmonic numbers on up to three rows; one that would overlap
+    // every row is left out (its line stays). Fundamentals are placed first.
+    let hz_per_px = fmax / 1100.0;
+    let mut labels: Vec<(u32, f64, String, RGBColor)> = Vec::new();
+    for family in Family::ALL {
+        for h in 1..=6u32 {
+            let hz = f.of(family) * f64::from(h);
+            if hz < fmax {
+                labels.push((
+                    h,
+                    hz,
+                    format!("{h}×{}", family.label()),
+                    family_colour(family),
+                ));
+            }
+        }
+    }
+    labels.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut rows: [Vec<(f64, f64)>; 3] = Default::default();
+    let mut placed = Vec::new();
+    for (_, hz, text, c) in labels {
+        let w = (text.chars().count() as f64 * 7.5 + 6.0) * hz_per_px;
+        let x0 = if hz + w > fmax {
+            hz - w
+        } else {
+            hz + 2.0 * hz_per_px
+        };
+        if x0 < 0.0 {
+            continue;
+        }
+        if let Some(row) = rows
+            .iter()
+            .position(|r| r.iter().all(|&(a, b)| x0 + w < a || x0 > b))
+        {
+            rows[row].push((x0, x0 + w));
+            placed.push((x0, smax * (0.985 - 0.06 * row as f64), text, c));
+        }
+    }
+    for family in Family::ALL {
+        let colour = family_colour(family);
         let base = f.of(family);
         let marks: Vec<f64> = (1..=6)
             .map(|h| base * f64::from(h))
@@ -215,7 +287,7 @@ where
             .collect();
         chart
             .draw_series(marks.iter().map(|&hz| {
-                PathElement::new(vec![(hz, 0.0), (hz, smax)], colour.mix(0.6).stroke_width(1))
+                PathElement::new(vec![(hz, 0.0), (hz, smax)], colour.mix(0.7).stroke_width(1))
             }))
             .map_err(e)?
             .label(format!("{} {:.2} Hz ×1…6", family.label(), base))
@@ -231,14 +303,19 @@ where
         .draw_series(shaft.iter().map(|&hz| {
             PathElement::new(
                 vec![(hz, 0.0), (hz, 0.08 * smax)],
-                BLACK.mix(0.5).stroke_width(1),
+                colour(palette::family("shaft")).stroke_width(1),
             )
         }))
         .map_err(e)?
         .label(format!("shaft {:.2} Hz ×1…12", f.shaft_hz))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK.stroke_width(2)));
     chart
-        .draw_series(LineSeries::new(pts.iter().copied(), RGBColor(31, 31, 31)))
+        .draw_series(LineSeries::new(pts.iter().copied(), colour(palette::TRACE)))
+        .map_err(e)?;
+    chart
+        .draw_series(placed.into_iter().map(|(x, y, text, c)| {
+            Text::new(text, (x, y), ("sans-serif", 13).into_font().color(&c))
+        }))
         .map_err(e)?;
     chart
         .configure_series_labels()
@@ -249,4 +326,21 @@ where
         .map_err(e)?;
     root.present().map_err(e).context("writing the plot")?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tick;
+
+    #[test]
+    fn tick_labels_have_no_float_noise() {
+        assert_eq!(tick(0.0001), "0.0001");
+        assert_eq!(tick(9.999_999_999e-5), "100e-6");
+        assert_eq!(tick(0.3), "0.3");
+        assert_eq!(tick(2500.0), "2500");
+        assert_eq!(tick(12_800.0), "12800");
+        assert_eq!(tick(1e-6), "1e-6");
+        assert_eq!(tick(3.5e7), "35e6");
+        assert_eq!(tick(-0.25), "-0.25");
+    }
 }

@@ -2,11 +2,14 @@
 //! through the Chrome DevTools protocol over `--remote-debugging-pipe` (fd 3 in, fd 4 out,
 //! messages ended by NUL), so the test needs no WebSocket client and no npm package.
 //!
-//! Against `rotorwatch serve --demo` it checks that the channel list shows both demo
-//! channels, that a click opens a channel page whose two canvases hold the spectrum trace
-//! and every defect family's cursor (read back pixel by pixel), that the page refreshes
-//! live, and that no console error or uncaught exception occurs. Screenshots land in
-//! `target/viewer/`.
+//! Against `rotorwatch serve --demo` (with an API token) it checks the asset tree (site,
+//! machine, point and direction, the worst alarm first), that the demo's ball alarm shows
+//! at danger in the list and on its page within seconds of the API, acknowledging from the
+//! alarm panel (refused with the API's own message without a token, done with one), the
+//! machine page, the channel page's two spectra with every defect family's cursor (read
+//! back pixel by pixel), labels that never overlap, the readout, a harmonic set, a zoom
+//! that fetches more points of the visible range, the waveform, a live refresh, and that
+//! no console error or uncaught exception occurs. Screenshots land in `target/viewer/`.
 //!
 //! Without Chromium the test says why and passes, unless `ROTORWATCH_REQUIRE_DATA=1`.
 
@@ -211,15 +214,15 @@ fn base64_decode(s: &str) -> Vec<u8> {
     out
 }
 
-/// Pixels of each canvas: drawn at all, near the trace colour, and exactly each defect
-/// family's cursor colour (cursors sit on pixel centres, so they are not blended). The
-/// colours are the viewer's, written out here so that the page cannot grade itself.
-const CANVAS_PIXELS: &str = r##"(() => {
+/// Pixels of each chart canvas: drawn at all, near the trace colour, and exactly each
+/// defect family's cursor colour (cursors sit on pixel centres, so they are not blended).
+/// The colours are the palette's, written out here so that the page cannot grade itself.
+const CANVAS_PIXELS: &str = r##"((ids) => {
   const rgb = h => [1, 3, 5].map(i => parseInt(h.slice(i, i + 2), 16));
-  const families = { ftf: "#8e44ad", bsf: "#16a085", "2xbsf": "#27ae60", bpfo: "#d35400", bpfi: "#c0392b" };
+  const families = { ftf: "#9467bd", bsf: "#0f8b8d", "2xbsf": "#2ca02c", bpfo: "#d62728", bpfi: "#ff7f0e" };
   const trace = rgb("#1d3557");
   const out = {};
-  for (const id of ["raw", "env"]) {
+  for (const id of ids) {
     const c = document.getElementById(id);
     if (!c || !c.width || !c.height) { out[id] = null; continue; }
     const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
@@ -236,9 +239,13 @@ const CANVAS_PIXELS: &str = r##"(() => {
     out[id] = { width: c.width, height: c.height, drawn, near_trace, families: fam };
   }
   return out;
-})()"##;
+})"##;
 
-fn canvases_ok(px: &Value) -> Result<(), String> {
+fn pixels(b: &mut Browser, s: &str, ids: &[&str]) -> Value {
+    b.eval(s, &format!("{CANVAS_PIXELS}({})", json!(ids)))
+}
+
+fn spectra_ok(px: &Value) -> Result<(), String> {
     for id in ["raw", "env"] {
         let c = &px[id];
         if c.is_null() {
@@ -267,15 +274,65 @@ fn target_dir() -> PathBuf {
         .join("viewer")
 }
 
+/// A page session in a fresh browser, with the error collector proven to work.
+fn open_page(chromium: &Path) -> (Browser, String) {
+    let mut b = Browser::launch(chromium);
+    let target = b.call(None, "Target.createTarget", json!({"url": "about:blank"}));
+    let attached = b.call(
+        None,
+        "Target.attachToTarget",
+        json!({"targetId": target["targetId"], "flatten": true}),
+    );
+    let session = attached["sessionId"]
+        .as_str()
+        .expect("a session")
+        .to_string();
+    for m in ["Runtime.enable", "Log.enable", "Page.enable"] {
+        b.call(Some(&session), m, json!({}));
+    }
+    b.call(
+        Some(&session),
+        "Emulation.setDeviceMetricsOverride",
+        json!({"width": 1280, "height": 1000, "deviceScaleFactor": 1, "mobile": false}),
+    );
+    // The error collector works: a console error on the blank page is seen, then cleared.
+    b.eval(&session, "console.error('probe'), 1");
+    wait_for("the probe console error", Duration::from_secs(5), || {
+        let _ = b.eval(&session, "1");
+        (!b.errors().is_empty()).then_some(())
+    });
+    b.events.clear();
+    (b, session)
+}
+
+fn navigate(b: &mut Browser, s: &str, port: u16, hash: &str) {
+    b.call(
+        Some(s),
+        "Page.navigate",
+        json!({"url": format!("http://127.0.0.1:{port}/{hash}")}),
+    );
+}
+
+const TOKEN: &str = "viewer-ack-token-0123456789";
+
+/// The demo's ball alarm (the verdict rule) once the API has it at danger.
+fn ball_danger(port: u16) -> Option<Value> {
+    let (_, v) = get_json(port, "/api/v1/alarms")?;
+    v["alarms"]
+        .as_array()?
+        .iter()
+        .find(|a| a["channel"] == "demo-ball" && a["level"] == "danger")
+        .cloned()
+}
+
 #[test]
-fn viewer_lists_channels_and_draws_both_spectra_with_cursors_in_chromium() {
+fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
     let Some(chromium) = tool("chromium") else {
         return;
     };
     let t0 = Instant::now();
-    let demo = Demo::start(0.0);
+    let demo = Demo::start_with_env(0.0, &[("ROTORWATCH_API_TOKEN", TOKEN)]);
     let port = demo.port;
-    // Both spectra of the channel exist before the browser asks for them.
     wait_for("the envelope spectra", Duration::from_secs(60), || {
         ["demo-healthy", "demo-ball"]
             .iter()
@@ -288,55 +345,18 @@ fn viewer_lists_channels_and_draws_both_spectra_with_cursors_in_chromium() {
             })
             .then_some(())
     });
-    // And the signature match, once the demo has built its library.
-    wait_for("the signature match", Duration::from_secs(120), || {
-        get_json(port, "/api/v1/channels/demo-ball")
-            .filter(|(s, v)| *s == 200 && v["report"]["signature_match"]["available"] == true)
-            .map(|_| ())
-    });
-    let t_demo = t0.elapsed();
-
-    let mut b = Browser::launch(&chromium);
-    let target = b.call(None, "Target.createTarget", json!({"url": "about:blank"}));
-    let attached = b.call(
-        None,
-        "Target.attachToTarget",
-        json!({"targetId": target["targetId"], "flatten": true}),
-    );
-    let session = attached["sessionId"]
-        .as_str()
-        .expect("a session")
-        .to_string();
+    let (mut b, session) = open_page(&chromium);
     let s = session.as_str();
-    for m in ["Runtime.enable", "Log.enable", "Page.enable"] {
-        b.call(Some(s), m, json!({}));
-    }
-    b.call(
-        Some(s),
-        "Emulation.setDeviceMetricsOverride",
-        json!({"width": 1280, "height": 1100, "deviceScaleFactor": 1, "mobile": false}),
-    );
-    // The error collector works: a console error on the blank page is seen, then cleared.
-    b.eval(s, "console.error('probe'), 1");
-    wait_for("the probe console error", Duration::from_secs(5), || {
-        let _ = b.eval(s, "1");
-        (!b.errors().is_empty()).then_some(())
-    });
-    b.events.clear();
 
-    // The channel list.
-    b.call(
-        Some(s),
-        "Page.navigate",
-        json!({"url": format!("http://127.0.0.1:{port}/")}),
-    );
+    // The asset tree, open while the ball alarm rises.
+    navigate(&mut b, s, port, "");
     let rows = wait_for("both channels listed", Duration::from_secs(20), || {
         let v = b.eval(
             s,
             "[...document.querySelectorAll('#channels tr.ch')].map(tr => [...tr.cells].map(td => td.textContent))",
         );
         let rows = v.as_array()?.clone();
-        let ids: Vec<&str> = rows.iter().filter_map(|r| r[0].as_str()).collect();
+        let ids: Vec<&str> = rows.iter().filter_map(|r| r[1].as_str()).collect();
         (ids.contains(&"demo-healthy") && ids.contains(&"demo-ball")).then_some(rows)
     });
     for r in &rows {
@@ -352,78 +372,281 @@ fn viewer_lists_channels_and_draws_both_spectra_with_cursors_in_chromium() {
         );
         assert!(cells.contains(&"600.0"), "speed in r/min shown: {cells:?}");
         assert!(cells.contains(&"live"), "stream state shown: {cells:?}");
+        assert!(
+            cells.iter().any(|c| c.contains("bearing · radial")),
+            "point and direction shown: {cells:?}"
+        );
     }
-    let list_png = target_dir().join("channels.png");
-    b.screenshot(s, &list_png);
+    let group = b.eval(
+        s,
+        "document.querySelector('#channels tr.group').textContent",
+    );
+    assert!(
+        group
+            .as_str()
+            .is_some_and(|g| g.contains("demo-site") && g.contains("demo-compressor")),
+        "grouped by site and machine: {group}"
+    );
 
-    // A click opens the ball channel's page, which draws both spectra with cursors.
+    // The ball alarm: at danger in the list within a few seconds of the API.
+    let alarm = wait_for("the ball alarm at danger", Duration::from_secs(120), || {
+        ball_danger(port)
+    });
+    let t_api = Instant::now();
+    wait_for("danger in the list", Duration::from_secs(8), || {
+        let v = b.eval(
+            s,
+            "[...document.querySelectorAll('#channels tr.ch')].map(tr => [tr.dataset.id, tr.cells[0].textContent])",
+        );
+        let first = v.as_array()?.first()?.clone();
+        (first == json!(["demo-ball", "danger"])).then_some(())
+    });
+    let list_delay = t_api.elapsed();
+    let active = b.eval(
+        s,
+        "[...document.querySelectorAll('#active tr[data-alarm]')].map(tr => tr.cells[0].textContent + ' ' + tr.cells[1].textContent)",
+    );
+    assert_eq!(
+        active[0], "danger demo-ball",
+        "the active alarms, worst first, on top of the page: {active}"
+    );
+    b.screenshot(s, &target_dir().join("assets.png"));
+
+    // The alarm panel: the history with its evidence; acknowledging without a token
+    // fails with the API's own message, with the token it succeeds.
+    navigate(&mut b, s, port, "#/alarms");
+    let id = alarm["id"].as_i64().unwrap();
+    wait_for("the alarm panel", Duration::from_secs(10), || {
+        let n = b.eval(
+            s,
+            &format!("document.querySelectorAll('button.ack[data-id=\"{id}\"]').length"),
+        );
+        let h = b.eval(s, "document.querySelectorAll('#history tr').length");
+        (n == 1 && h.as_u64() > Some(1)).then_some(())
+    });
+    let evidence = b.eval(s, "document.getElementById('history').textContent");
+    assert!(
+        evidence.as_str().is_some_and(|e| e.contains("danger")),
+        "the history shows the rise to danger: {evidence}"
+    );
+    let (status, body) =
+        stack::request(port, "POST", &format!("/api/v1/alarms/{id}/ack"), &[], b"")
+            .expect("the ack route answers");
+    assert_eq!(status, 401);
+    let api_message = serde_json::from_str::<Value>(&body).unwrap()["error"]["message"]
+        .as_str()
+        .unwrap()
+        .to_string();
     b.eval(
         s,
-        "document.querySelector('tr.ch[data-id=\"demo-ball\"]').click(), 1",
+        &format!("document.querySelector('button.ack[data-id=\"{id}\"]').click(), 1"),
     );
+    let refused = wait_for("the refusal", Duration::from_secs(10), || {
+        let t = b.eval(
+            s,
+            "(document.getElementById('ack-result') || {}).textContent || ''",
+        );
+        t.as_str()
+            .filter(|t| t.contains("not acknowledged"))
+            .map(String::from)
+    });
+    assert!(
+        refused.contains(&api_message),
+        "the page shows the API's message {api_message:?}: {refused:?}"
+    );
+    b.eval(
+        s,
+        &format!(
+            "document.getElementById('token-input').value = '{TOKEN}', document.getElementById('token-set').click(), 1"
+        ),
+    );
+    let kept = b.eval(
+        s,
+        "[sessionStorage.getItem('rotorwatch.token'), localStorage.length]",
+    );
+    assert_eq!(
+        kept,
+        json!([TOKEN, 0]),
+        "the token is kept for the session only"
+    );
+    wait_for("the ack button again", Duration::from_secs(10), || {
+        let n = b.eval(
+            s,
+            &format!("document.querySelectorAll('button.ack[data-id=\"{id}\"]').length"),
+        );
+        (n == 1).then_some(())
+    });
+    b.eval(
+        s,
+        &format!("document.querySelector('button.ack[data-id=\"{id}\"]').click(), 1"),
+    );
+    wait_for("the acknowledgement", Duration::from_secs(10), || {
+        let t = b.eval(
+            s,
+            "(document.getElementById('ack-result') || {}).textContent || ''",
+        );
+        t.as_str()
+            .is_some_and(|t| t.contains(&format!("alarm {id} acknowledged")))
+            .then_some(())
+    });
+    let acked = get_json(port, "/api/v1/alarms").and_then(|(_, v)| {
+        v["alarms"]
+            .as_array()?
+            .iter()
+            .find(|a| a["id"] == id)
+            .map(|a| a["acked"].clone())
+    });
+    assert_eq!(
+        acked,
+        Some(json!(true)),
+        "the API has the alarm acknowledged"
+    );
+    b.screenshot(s, &target_dir().join("alarms.png"));
+
+    // The machine's page: every point.
+    navigate(&mut b, s, port, "#/machine/demo-compressor");
+    wait_for(
+        "both points of the machine",
+        Duration::from_secs(10),
+        || {
+            let n = b.eval(s, "document.querySelectorAll('.card.point canvas').length");
+            (n.as_u64() >= Some(2)).then_some(())
+        },
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    b.screenshot(s, &target_dir().join("machine.png"));
+
+    // The channel page: danger, both spectra with every family's cursor, the waveform.
+    let t_page = Instant::now();
+    navigate(&mut b, s, port, "#/channel/demo-ball");
     let px = wait_for("both spectra drawn", Duration::from_secs(20), || {
-        let hash = b.eval(s, "location.hash");
-        if hash != "#/channel/demo-ball" {
+        let title = b.eval(
+            s,
+            "(document.getElementById('title') || {}).textContent || ''",
+        );
+        if !title.as_str()?.starts_with("danger demo-ball") {
             return None;
         }
-        let px = b.eval(s, CANVAS_PIXELS);
-        canvases_ok(&px).ok().map(|_| px)
+        let px = pixels(&mut b, s, &["raw", "env", "wave"]);
+        spectra_ok(&px).ok().map(|_| px)
     });
-    let verdict = b.eval(s, "document.getElementById('verdict').textContent");
-    let matched = b.eval(s, "document.getElementById('match').textContent");
+    let page_delay = t_page.elapsed();
+    let wave = &px["wave"];
     assert!(
-        matched.as_str().is_some_and(|m| m.contains("similarity")),
-        "the page shows the signature match: {matched}"
+        wave["near_trace"].as_u64() > Some(2000),
+        "the waveform draws: {wave}"
+    );
+    let wave_points = b.eval(s, "rotorwatch.charts.wave.points");
+    assert!(
+        wave_points.as_u64() > Some(1000),
+        "waveform points: {wave_points}"
+    );
+    let ylabel = b.eval(s, "rotorwatch.charts.raw.u.axes[1].label");
+    assert_eq!(
+        ylabel, "dB re 1 m/s² (amplitude)",
+        "the dB reference is stated"
     );
     let lines = b.eval(s, "document.querySelectorAll('#lines tr').length");
     assert!(
         lines.as_u64() > Some(5),
         "the defect-line table has rows: {lines}"
     );
-    let page_png = target_dir().join("demo-ball.png");
-    let bytes = b.screenshot(s, &page_png);
-
-    // Zoomed on the cursors, the raw spectrum still holds its trace and every cursor,
-    // and the cursors spread out: more pixels of them than across the whole band.
-    b.eval(s, "document.getElementById('raw-zoom').click(), 1");
-    let zoomed = b.eval(s, CANVAS_PIXELS);
-    canvases_ok(&zoomed).unwrap_or_else(|e| panic!("zoomed: {e}"));
-    let cursor_pixels = |p: &Value| -> u64 {
-        p["raw"]["families"]
-            .as_object()
-            .map_or(0, |m| m.values().filter_map(Value::as_u64).sum())
-    };
-    assert!(
-        cursor_pixels(&zoomed) > cursor_pixels(&px),
-        "zooming separates the cursors: {} then {}",
-        px["raw"],
-        zoomed["raw"]
+    let why = b.eval(
+        s,
+        "[...document.querySelectorAll('#lines tr')].filter(tr => tr.cells[6] && tr.cells[6].textContent === 'yes').map(tr => tr.cells[7].textContent)",
     );
+    assert!(
+        why.as_array().is_some_and(
+            |w| !w.is_empty() && w.iter().all(|t| t.as_str().is_some_and(|t| !t.is_empty()))
+        ),
+        "every significant line says why it matters: {why}"
+    );
+    // No two cursor labels overlap.
+    let overlaps = b.eval(
+        s,
+        r#"["raw", "env"].map(k => { const l = rotorwatch.charts[k].labels || []; let n = 0;
+            for (const a of l) for (const c of l) if (a !== c && a.y === c.y && a.x0 < c.x0 + c.w && c.x0 < a.x0 + a.w) n++;
+            return [l.length, n]; })"#,
+    );
+    for (k, v) in ["raw", "env"].iter().zip(overlaps.as_array().unwrap()) {
+        assert!(v[0].as_u64() > Some(3), "{k}: cursor labels drawn: {v}");
+        assert_eq!(v[1], 0, "{k}: overlapping cursor labels: {v}");
+    }
+    // The readout under the pointer: frequency, order and amplitude.
+    let readout = b.eval(
+        s,
+        r#"(() => { const u = rotorwatch.charts.raw.u; u.setCursor({ left: u.bbox.width / 2 / uPlot.pxRatio, top: 40 });
+            return document.getElementById('raw-readout').textContent; })()"#,
+    );
+    assert!(
+        readout
+            .as_str()
+            .is_some_and(|r| r.contains(" Hz · order ") && r.contains(" dB")),
+        "readout: {readout}"
+    );
+    // A click on a peak places a harmonic set.
+    let set = b.eval(
+        s,
+        r#"(() => { const u = rotorwatch.charts.env.u; u.setCursor({ left: u.valToPos(rotorwatch.charts.env.s.shaft_hz * 1, "x"), top: 40 });
+            u.over.dispatchEvent(new MouseEvent("click", { bubbles: true }));
+            return document.getElementById('set-info').textContent; })()"#,
+    );
+    assert!(
+        set.as_str()
+            .is_some_and(|t| t.starts_with("harmonic set on")),
+        "harmonic set: {set}"
+    );
+    b.eval(s, "document.getElementById('sidebands').click(), 1");
+    std::thread::sleep(Duration::from_millis(500));
+    b.screenshot(s, &target_dir().join("demo-ball.png"));
+
+    // Zoom: the whole band, then a drag over 50-150 Hz; the zoomed chart holds more
+    // points of that range (the server's full resolution) than the whole band did.
+    let count = "rotorwatch.charts.raw.u.data[0].filter(f => f >= 50 && f <= 150).length";
+    b.eval(s, "rotorwatch.charts.raw.zoomTo(null).then(() => 1)");
+    let whole = b.eval(s, count).as_u64().unwrap();
+    b.eval(
+        s,
+        r#"(() => { const u = rotorwatch.charts.raw.u, a = u.valToPos(50, "x"), z = u.valToPos(150, "x");
+            u.setSelect({ left: a, top: 0, width: z - a, height: u.bbox.height / uPlot.pxRatio }, true); return 1; })()"#,
+    );
+    let zoomed = wait_for("the zoomed spectrum", Duration::from_secs(10), || {
+        let n = b.eval(s, count).as_u64()?;
+        (n > whole).then_some(n)
+    });
+    let range = b.eval(s, "rotorwatch.charts.raw.s.range_hz");
+    eprintln!("zoom: {whole} points in 50-150 Hz over the whole band, {zoomed} zoomed ({range})");
     b.screenshot(s, &target_dir().join("demo-ball-zoomed.png"));
 
-    // Live: the page redraws itself (status time changes) and stays drawn.
+    // Live: the page refreshes and stays drawn.
     let first = b.eval(s, "document.getElementById('status').textContent");
     wait_for("a live refresh", Duration::from_secs(10), || {
         let now = b.eval(s, "document.getElementById('status').textContent");
         (now != first).then_some(())
     });
-    let again = b.eval(s, CANVAS_PIXELS);
-    canvases_ok(&again).unwrap_or_else(|e| panic!("after a refresh: {e}"));
+    let again = pixels(&mut b, s, &["raw", "env"]);
+    spectra_ok(&again).unwrap_or_else(|e| panic!("after a refresh: {e}"));
     let status = b.eval(s, "document.getElementById('status').textContent");
     assert!(
         status.as_str().is_some_and(|t| t.starts_with("updated ")),
         "status: {status}"
     );
 
-    let errors = b.errors();
+    // The one expected failure is the refused acknowledgement.
+    let errors: Vec<String> = b
+        .errors()
+        .into_iter()
+        .filter(|e| {
+            !(e.contains("status of 401") && e.contains(&format!("/api/v1/alarms/{id}/ack")))
+        })
+        .collect();
     assert!(errors.is_empty(), "console errors:\n{}", errors.join("\n"));
     eprintln!(
-        "viewer: {} rows; demo-ball: {verdict}; raw {} / env {}; screenshots {} and {} ({bytes} bytes); demo ready after {t_demo:.1?}, done after {:.1?}",
+        "viewer: danger in the list {list_delay:.1?} after the API, on its page after {page_delay:.1?}; {} rows; raw {} / env {} / wave {}; done after {:.1?}",
         rows.len(),
         px["raw"],
         px["env"],
-        list_png.display(),
-        page_png.display(),
+        px["wave"],
         t0.elapsed()
     );
     drop(b);

@@ -186,6 +186,11 @@ impl Demo {
     /// Starts the demo with channel demo-ball's defect after `fault_after_s` seconds and
     /// waits until both channels have an analysed window.
     pub fn start(fault_after_s: f64) -> Demo {
+        Demo::start_with_env(fault_after_s, &[])
+    }
+
+    /// As [`Demo::start`], with extra environment variables for the daemon (an API token).
+    pub fn start_with_env(fault_after_s: f64, env: &[(&str, &str)]) -> Demo {
         let dir = tempfile::tempdir().expect("a temporary directory");
         let port = free_port();
         let log = dir.path().join("rotorwatch.log");
@@ -193,6 +198,7 @@ impl Demo {
             .args(["serve", "--demo", "--bind", &format!("127.0.0.1:{port}")])
             .args(["--fault-after", &fault_after_s.to_string()])
             .args(["--demo-stream", &unique("demo")])
+            .envs(env.iter().copied())
             .current_dir(dir.path())
             .stdin(Stdio::null())
             .stdout(Stdio::null())

@@ -780,6 +780,7 @@ fn the_openapi_document_lists_every_served_route_and_no_other() {
     let documented = documented_operations(&doc);
     let served: std::collections::BTreeSet<(String, String)> = rotorwatch::http::ROUTES
         .iter()
+        .chain(rotorwatch::http::history::ROUTES)
         .map(|(m, p)| (m.to_string(), p.to_string()))
         .collect();
     let undocumented: Vec<_> = served.difference(&documented).collect();

@@ -53,6 +53,9 @@ pub struct AlarmView {
     pub since_ms: i64,
     /// The last transition's message.
     pub message: String,
+    /// The limits the rule applies now (rules with a numeric limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<super::rules::LimitLines>,
 }
 
 /// What the engine shares with the HTTP side and the metrics.
@@ -177,6 +180,7 @@ fn build(
                     } else {
                         "restored from the alarm database".into()
                     },
+                    limits: None,
                 },
             });
         }
@@ -185,7 +189,7 @@ fn build(
     info!(alarms = slots.len(), active = restored, "alarms restored");
     let shared = Arc::new(AlarmShared::default());
     *shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
-        slots.iter().map(|s| s.view.clone()).collect();
+        slots.iter().map(Slot::published).collect();
     for s in &slots {
         hook(&s.view, false);
     }
@@ -311,6 +315,16 @@ struct Slot {
     rule: Rule,
     state: AlarmState,
     view: AlarmView,
+}
+
+impl Slot {
+    /// Its view with the limits the rule applies now.
+    fn published(&self) -> AlarmView {
+        AlarmView {
+            limits: self.rule.limit_lines(),
+            ..self.view.clone()
+        }
+    }
 }
 
 struct Engine {
@@ -663,7 +677,7 @@ impl Engine {
 
     fn publish(&self) {
         *self.shared.alarms.lock().unwrap_or_else(|p| p.into_inner()) =
-            self.slots.iter().map(|s| s.view.clone()).collect();
+            self.slots.iter().map(Slot::published).collect();
     }
 
     fn ack(&mut self, id: i64, who: &str) -> Result<Option<AlarmView>, String> {

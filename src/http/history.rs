@@ -32,6 +32,13 @@ pub struct HistoryApi {
 
 type Shared = Arc<HistoryApi>;
 
+/// The routes of [`router`], as (method, path).
+pub const ROUTES: &[(&str, &str)] = &[
+    ("get", "/api/v1/channels/{id}/trend"),
+    ("get", "/api/v1/channels/{id}/snapshots"),
+    ("get", "/api/v1/channels/{id}/snapshots/{sid}"),
+];
+
 /// The history routes, to be merged into the main router.
 pub fn router(api: HistoryApi) -> Router {
     Router::new()

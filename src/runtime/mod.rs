@@ -370,6 +370,9 @@ pub fn run(
     )
     .context("registering the HTTP metrics")?;
     state.request_timeout = Duration::from_millis(cfg.http.request_timeout_ms);
+    if history.is_some() {
+        state.extra_routes = crate::http::history::ROUTES.to_vec();
+    }
     let state = Arc::new(state);
     let limits = crate::http::server::Limits {
         max_connections: cfg.http.max_connections,

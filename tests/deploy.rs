@@ -659,7 +659,15 @@ fn alertmanager_mutes_the_defect_rule_while_the_daemon_alarm_fires() {
     )));
     let state = |channel: &str| -> (String, usize) {
         let out = run(Command::new(&amtool)
-            .args(["alert", "query", "--inhibited", "-o", "json", &url])
+            .args([
+                "alert",
+                "query",
+                "--active",
+                "--inhibited",
+                "-o",
+                "json",
+                &url,
+            ])
             .arg("alertname=RotorwatchBearingDefect")
             .arg(format!("channel={channel}")));
         assert_ok("amtool alert query", &out);
@@ -675,7 +683,15 @@ fn alertmanager_mutes_the_defect_rule_while_the_daemon_alarm_fires() {
         Duration::from_secs(20),
         || {
             let out = run(Command::new(&amtool)
-                .args(["alert", "query", "--inhibited", "-o", "json", &url])
+                .args([
+                    "alert",
+                    "query",
+                    "--active",
+                    "--inhibited",
+                    "-o",
+                    "json",
+                    &url,
+                ])
                 .arg("alertname=RotorwatchBearingDefect"));
             let v: Value = serde_json::from_slice(&out.stdout).ok()?;
             (v.as_array()?.len() == 2).then_some(())

@@ -910,7 +910,7 @@ fn the_demo_stream_keeps_its_name_and_a_second_demo_on_it_refuses_to_start() {
         })
     });
     let (_, streams) = get_json(port, "/api/v1/streams");
-    assert_eq!(streams["streams"][0]["name"], "demo", "{streams}");
+    assert_eq!(streams["streams"][0]["stream"], "demo", "{streams}");
     // Transitions of every channel and rule are there from the start, at 0, and the
     // limits of the ISO 20816 rule (group 2, rigid) are exported in m/s.
     let (_, m) = get(port, "/metrics").unwrap();
@@ -942,8 +942,17 @@ fn the_demo_stream_keeps_its_name_and_a_second_demo_on_it_refuses_to_start() {
             );
         }
     }
-    assert!(metric(&m, "rotorwatch_kurtosis", &[("channel", "demo-ball")]).is_some());
-    assert!(metric(&m, "rotorwatch_crest_factor", &[("channel", "demo-ball")]).is_some());
+    // The window indicators, under their names, once a window is analysed.
+    wait_until(
+        "an analysed window of demo-ball",
+        Duration::from_secs(60),
+        || {
+            get(port, "/metrics").is_some_and(|(_, m)| {
+                metric(&m, "rotorwatch_kurtosis", &[("channel", "demo-ball")]).is_some()
+                    && metric(&m, "rotorwatch_crest_factor", &[("channel", "demo-ball")]).is_some()
+            })
+        },
+    );
 
     let log2 = dir.path().join("demo2.log");
     let mut second = spawn_serve(

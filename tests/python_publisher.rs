@@ -76,9 +76,15 @@ fn the_python_publisher_sends_a_cwru_record_the_daemon_diagnoses_and_counts() {
         "python3 -m venv: {}",
         String::from_utf8_lossy(&made.stderr)
     );
+    // From a copy: pip builds a local project in place, and the tree stays clean.
+    let pkg = dir.path().join("rotorwatch-publisher");
+    std::fs::create_dir(&pkg).unwrap();
+    for f in ["pyproject.toml", "rotorwatch_publisher.py"] {
+        std::fs::copy(root().join("deploy/python").join(f), pkg.join(f)).unwrap();
+    }
     let pip = Command::new(venv.join("bin/pip"))
         .args(["install", "--quiet", "--disable-pip-version-check"])
-        .arg(root().join("deploy/python"))
+        .arg(&pkg)
         .output()
         .unwrap();
     assert!(

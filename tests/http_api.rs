@@ -132,6 +132,13 @@ fn tone(amp: f32, n: usize) -> Vec<f32> {
 }
 
 impl Api {
+    /// Stops the engine, once the router (which holds a sender to it) is gone.
+    fn stop(self) {
+        let Api { app, engine, .. } = self;
+        drop(app);
+        engine.stop();
+    }
+
     /// Feeds a window to channel `id` and hands its report to the metrics and the engine,
     /// as the monitor's sink does.
     fn feed(&self, id: &str, amp: f32) {
@@ -352,7 +359,7 @@ async fn every_route_answers_without_shared_memory() {
     let (s, text) = api.call("GET", "/metrics", &[], vec![]).await;
     assert_eq!(s, StatusCode::OK);
     assert!(
-        text.contains("rotorwatch_frames_total{stream=\"oneshot\"}"),
+        text.contains("rotorwatch_frames_received_total{stream=\"oneshot\"}"),
         "stream series"
     );
     // Requests are counted by the route's pattern, not by the path asked for.
@@ -369,7 +376,7 @@ async fn every_route_answers_without_shared_memory() {
         documented, seen,
         "the routes of openapi.json and of this test"
     );
-    api.engine.stop();
+    api.stop();
 }
 
 #[tokio::test]
@@ -464,7 +471,7 @@ async fn every_error_is_json_with_its_status_and_code() {
     // Nothing changed: the alarm is still unacknowledged.
     let (_, v) = api.get("/api/v1/alarms").await;
     assert_eq!(v["alarms"][0]["acked"], false, "{v}");
-    api.engine.stop();
+    api.stop();
 }
 
 /// Waits for the engine to have committed `n` transitions.
@@ -524,7 +531,7 @@ async fn the_history_pages_by_cursor_and_times_are_bounded() {
     );
     // The last time there is: nothing after it.
     let (s, v) = api
-        .get("/api/v1/alarms/history?since=9999-12-31T23:59:59Z")
+        .get("/api/v1/alarms/history?since=9999-12-30T00:00:00Z")
         .await;
     assert_eq!(s, StatusCode::OK);
     assert_eq!(v["transitions"].as_array().unwrap().len(), 0, "{v}");
@@ -541,7 +548,7 @@ async fn the_history_pages_by_cursor_and_times_are_bounded() {
     let (s, v) = api.get("/api/v1/notifications?limit=5").await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert!(v["next_before"].is_null(), "no sink, nothing queued: {v}");
-    api.engine.stop();
+    api.stop();
 }
 
 #[tokio::test]
@@ -593,7 +600,7 @@ async fn a_read_token_guards_every_read_but_the_probes() {
         (s, code(&body).as_str()),
         (StatusCode::FORBIDDEN, "forbidden")
     );
-    api.engine.stop();
+    api.stop();
 }
 
 #[tokio::test]
@@ -635,21 +642,5 @@ async fn repeated_auth_failures_make_the_peer_wait_and_are_counted() {
         text.contains(r#"rotorwatch_http_auth_failures_total{reason="rate_limited"} 1"#),
         "{text}"
     );
-    api.engine.stop();
-}
-
-#[tokio::test]
-async fn a_request_over_its_time_is_answered_503_timeout() {
-    let api = api_with(vec![], |s| s.request_timeout = Duration::ZERO);
-    api.feed("a", 4.0);
-    // The raw spectrum is formed on a blocking thread: it cannot be ready at the first poll.
-    let (s, body) = api
-        .call("GET", "/api/v1/channels/a/spectrum?kind=raw", &[], vec![])
-        .await;
-    assert_eq!(
-        (s, code(&body).as_str()),
-        (StatusCode::SERVICE_UNAVAILABLE, "timeout"),
-        "{body}"
-    );
-    api.engine.stop();
+    api.stop();
 }

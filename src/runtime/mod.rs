@@ -169,7 +169,7 @@ fn watch_streams(streams: &[StreamHandle], seen: &mut Vec<[u64; 5]>) {
         }
         if now[3] > last[3] {
             let snap = st.snapshot(&s.name);
-            warn!(stream = %s.name, rejected = now[3] - last[3], by_reason = ?snap.rejected, "malformed frames rejected");
+            warn!(stream = %s.name, rejected = now[3] - last[3], by_reason = ?snap.rejected, "frames rejected (malformed, or from a second publisher)");
         }
         if now[4] > last[4] {
             info!(stream = %s.name, "publisher restarted");

@@ -27,7 +27,8 @@ use std::sync::Arc;
   rotorwatch replay ../shared/data/femto/Bearing1_1
   rotorwatch replay --json --anchor ../shared/data/femto/Bearing3_1
   rotorwatch replay --period 600 --bearing ims-za2115 --rpm 2000 a.mat b.mat c.mat
-Then: rotorwatch serve --config <out>/config.toml shows the alarms of the run.")]
+Then: rotorwatch serve --config <out>/config.toml shows the alarms and the history of the run
+(or serve --history <out>/history.db with another configuration).")]
 pub struct ReplayArgs {
     /// A FEMTO run folder (acc_NNNNN.csv), an IMS test folder (files named
     /// YYYY.MM.DD.HH.MM.SS), or recordings (.mat, .wav, .csv) with --period.
@@ -195,9 +196,20 @@ fn default_config(args: &ReplayArgs, run: &Run, out: &Path) -> Result<ServeConfi
             sample_rate_hz: first.sample_rate_hz.as_ref().map(|s| s.value).or(rate),
             max_frame_samples: samples.clamp(1, 1 << 20),
             stale_after_ms: 60_000,
+            // Each record is a burst: 0.1 s every 10 s (FEMTO), 1 s every 10 min (IMS).
+            mode: crate::config::StreamMode::Burst,
+            burst_period_s: Some(match run.kind {
+                InputKind::Femto => args
+                    .period
+                    .unwrap_or(crate::runtime::replay::FEMTO_PERIOD_S),
+                InputKind::Ims => 600.0,
+                InputKind::Files => args.period.unwrap_or(1.0),
+            }),
+            max_burst_samples: samples.clamp(262_144, 1 << 24),
         }],
         channels,
         alarms: AlarmsConfig::default(),
+        history: crate::config::HistoryConfig::default(),
         signatures: crate::signatures::LibrarySpec::default(),
     })
 }
@@ -364,6 +376,15 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
         }
     }
     cfg.alarms.database = PathBuf::from("alarms.db");
+    let history_db = out.join("history.db");
+    for f in ["history.db", "history.db-wal", "history.db-shm"] {
+        let p = out.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+        }
+    }
+    cfg.history.enabled = true;
+    cfg.history.database = PathBuf::from("history.db");
     let config_path = out.join("config.toml");
     std::fs::write(
         &config_path,
@@ -386,7 +407,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
         &ReplayOptions {
             config: cfg.clone(),
             alarms_db: alarms_db.clone(),
-            history_db: None,
+            history_db: Some(history_db.clone()),
             threads: args.threads,
             progress,
         },
@@ -415,7 +436,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
         timeline: tl,
         transitions: outcome.events.clone(),
         alarms_db,
-        history_db: None,
+        history_db: Some(history_db),
         config: config_path,
     };
     if let Some(p) = &args.plot {

@@ -40,6 +40,10 @@ pub struct ServeArgs {
     /// default is ./rotorwatch-data).
     #[arg(long = "data-dir", value_name = "DIR")]
     pub data_dir: Option<PathBuf>,
+    /// Show (and keep) the condition history in this SQLite file instead of the
+    /// config's, e.g. the history.db a `rotorwatch replay` wrote.
+    #[arg(long, value_name = "DB")]
+    pub history: Option<PathBuf>,
     /// Demo: seconds before channel demo-ball's bearing has a ball defect.
     #[arg(
         long = "fault-after",
@@ -153,6 +157,10 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
     }
     if let Some(d) = &a.data_dir {
         config.data_dir = d.clone();
+    }
+    if let Some(h) = &a.history {
+        config.history.enabled = true;
+        config.history.database = std::path::absolute(h).unwrap_or_else(|_| h.clone());
     }
     let problems = config.validate(&Catalogue::builtin());
     if !problems.is_empty() {

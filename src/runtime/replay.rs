@@ -608,6 +608,19 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
             }
         })
         .context("spawning the reader")?;
+    let history = match &opts.history_db {
+        Some(p) => Some(
+            crate::history::History::open(
+                p,
+                crate::history::HistoryOptions::from_config(&cfg.history),
+            )
+            .with_context(|| format!("opening the history database {}", p.display()))?,
+        ),
+        None => None,
+    };
+    let writer = history.as_ref().and_then(|h| h.blocking_writer());
+    let mut fft = crate::dsp::FftEngine::new();
+    let mut levels: std::collections::HashMap<(String, String), Level> = Default::default();
     let mut series: Vec<(String, Vec<Point>)> = channels
         .iter()
         .map(|c| (c.id.clone(), Vec::with_capacity(run.records.len())))
@@ -634,6 +647,8 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
             }
         };
         let time = u64::try_from(r.time_ms).unwrap_or(0);
+        // The analysis uses its buffer as scratch: the snapshots take the samples as read.
+        let originals = writer.as_ref().map(|_| blocks.clone());
         let analyse = |a: &mut WindowAnalysis, c: &Channel, buf: &mut Vec<f32>, first: u64| {
             let block = Block {
                 sample_rate_hz: fs,
@@ -684,7 +699,45 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
                         velocity_rms_mm_s: rp.stats.velocity_rms_mm_s,
                         crest_factor: rp.stats.crest_factor,
                     });
+                    let before = seen.lock().map_or(0, |s| s.len());
                     engine.report(&latest);
+                    if let (Some(w), Some(orig)) = (&writer, &originals) {
+                        let mut reasons = Vec::new();
+                        if let Some(reason) = w.report(rp, r.time_ms) {
+                            reasons.push(reason);
+                        }
+                        let new: Vec<AlarmView> = seen
+                            .lock()
+                            .map(|s| s[before..].iter().map(|x| x.1.clone()).collect())
+                            .unwrap_or_default();
+                        for v in new {
+                            let key = (v.channel.clone(), v.rule.clone());
+                            let from = levels.insert(key, v.level).unwrap_or_default();
+                            w.transition(
+                                &v.channel,
+                                &v.rule,
+                                from.name(),
+                                v.level.name(),
+                                v.since_ms,
+                            );
+                            reasons.push(crate::history::SnapshotReason::Transition {
+                                rule: v.rule.clone(),
+                                level: v.level.name().into(),
+                            });
+                        }
+                        for reason in reasons {
+                            w.snapshot(crate::history::Snapshot::of_window(
+                                rp,
+                                latest.envelope.as_ref(),
+                                &orig[ci],
+                                rp.first_sample_index,
+                                r.time_ms,
+                                reason,
+                                &w.limits(),
+                                &mut fft,
+                            ));
+                        }
+                    }
                 }
                 Err(why) => errors.push(format!(
                     "record {} channel {}: not analysed ({})",
@@ -698,6 +751,18 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
     }
     let _ = reader.join();
     engine.flush();
+    drop(writer);
+    if let Some(h) = history {
+        let stats = h.stats();
+        if !h.flush(std::time::Duration::from_secs(60)) {
+            bail!("the history database did not take every row within a minute");
+        }
+        h.close();
+        let dropped = stats.dropped.load(std::sync::atomic::Ordering::Relaxed);
+        if dropped > 0 {
+            errors.push(format!("{dropped} history rows dropped"));
+        }
+    }
     if engine.pending() > 0 {
         bail!(
             "{} alarm transitions could not be stored in {}",

@@ -39,7 +39,7 @@ impl Tally {
         self.lines.push(format!(
             "{name:<28} {:<11} -> {}",
             truth.id(),
-            r.verdict.summary
+            r.verdict.summary()
         ));
     }
 
@@ -297,10 +297,11 @@ fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
             if FaultClass::DEFECTS.contains(&v) && v != seeded {
                 wrong.push(format!(
                     "{} at {khz:.0} kHz: {}",
-                    row["file"], there.verdict.summary
+                    row["file"],
+                    there.verdict.summary()
                 ));
             } else if v != here.verdict.class {
-                line.push_str(&format!(" ({})", there.verdict.summary));
+                line.push_str(&format!(" ({})", there.verdict.summary()));
             }
         }
         println!("{line}");
@@ -377,7 +378,11 @@ fn early_life_femto_records_read_healthy() {
             );
             seen += 1;
             if FaultClass::DEFECTS.contains(&r.verdict.class) {
-                faults.push(format!("{} {channel}: {}", row["file"], r.verdict.summary));
+                faults.push(format!(
+                    "{} {channel}: {}",
+                    row["file"],
+                    r.verdict.summary()
+                ));
             }
         }
     }

@@ -1,6 +1,8 @@
 //! The one dependency rule of the crate (DESIGN.md section 2): core modules never name an
-//! I/O crate. This test reads the sources of every core module and fails on a `use` or a
-//! path that names tokio, axum, iceoryx2, reqwest, prometheus, rusqlite or hyper.
+//! I/O crate nor an edge module of the crate. This test reads the sources of every core
+//! module and fails on a `use` or a path that names tokio, axum, iceoryx2, reqwest,
+//! prometheus, rusqlite or hyper, or the crate's daemon, HTTP, metrics, monitor, ingest,
+//! command-line or alarm-delivery modules.
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +23,19 @@ const EDGE_CRATES: [&str; 7] = [
     "prometheus",
     "rusqlite",
     "hyper",
+];
+
+/// The crate's edge modules, as a core source would name them.
+const EDGE_MODULES: [&str; 9] = [
+    "http",
+    "runtime",
+    "metrics",
+    "monitor",
+    "ingest",
+    "cli",
+    "alarms::engine",
+    "alarms::notify",
+    "alarms::store",
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -55,6 +70,41 @@ fn named_edge_crates(text: &str) -> Vec<&'static str> {
         .collect()
 }
 
+/// The edge modules of the crate a source text names, ignoring comments: as
+/// `crate::module`, `rotorwatch::module`, or (inside `alarms`) `super::module`.
+fn named_edge_modules(text: &str) -> Vec<&'static str> {
+    let code = without_comments(text);
+    EDGE_MODULES
+        .iter()
+        .copied()
+        .filter(|m| {
+            let sibling = m.strip_prefix("alarms::").map(|s| format!("super::{s}"));
+            ["crate::", "rotorwatch::"]
+                .iter()
+                .any(|root| contains_path(&code, &format!("{root}{m}")))
+                || sibling.is_some_and(|s| contains_path(&code, &s))
+        })
+        .collect()
+}
+
+/// Whether `path` occurs in `code` as a whole path segment (so `crate::cli` is not found
+/// in `crate::client`).
+fn contains_path(code: &str, path: &str) -> bool {
+    code.match_indices(path).any(|(at, _)| {
+        !code[at + path.len()..]
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_alphanumeric() || c == '_')
+    })
+}
+
+fn without_comments(text: &str) -> String {
+    text.lines()
+        .map(|l| l.split("//").next().unwrap_or(""))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[test]
 fn core_modules_name_no_io_crate() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -80,6 +130,12 @@ fn core_modules_name_no_io_crate() {
                 f.strip_prefix(root).unwrap().display()
             ));
         }
+        for m in named_edge_modules(&text) {
+            offences.push(format!(
+                "{} names the edge module {m}",
+                f.strip_prefix(root).unwrap().display()
+            ));
+        }
     }
     assert!(
         offences.is_empty(),
@@ -96,4 +152,13 @@ fn the_check_itself_catches_an_offence() {
         ["rusqlite"]
     );
     assert!(named_edge_crates("// tokio:: is not used here\nfn f() {}").is_empty());
+    assert_eq!(
+        named_edge_modules("use crate::monitor::report::family_id;"),
+        ["monitor"]
+    );
+    assert_eq!(
+        named_edge_modules("use super::store::Store;"),
+        ["alarms::store"]
+    );
+    assert!(named_edge_modules("use crate::client::X; // crate::http").is_empty());
 }

@@ -616,7 +616,7 @@ fn the_verdict_names_simulated_faults_of_a_bearing_whose_orders_lie_near_whole_n
                 let line = format!(
                     "6203 {rpm} r/min {} noise {noise_rms} m/s²: {}",
                     class.sim_kind(),
-                    v.summary
+                    v.summary()
                 );
                 println!("{line}");
                 if v.class == class.fault_class() {
@@ -682,7 +682,7 @@ fn no_simulated_record_of_any_catalogue_bearing_is_given_a_wrong_defect_class() 
             let text = format!(
                 "{name} {rpm} r/min {} noise {noise_rms} m/s² at {rate_hz} Hz: {}",
                 class.sim_kind(),
-                v.summary
+                v.summary()
             );
             (text, class.fault_class(), v.class)
         },
@@ -771,7 +771,7 @@ fn outer_race_defects_out_of_the_load_zone_are_never_named_another_defect() {
             );
             let text = format!(
                 "{name} outer race at {clock} {rpm} r/min noise {noise_rms} m/s²: {}",
-                v.summary
+                v.summary()
             );
             (text, clock, v.class)
         },

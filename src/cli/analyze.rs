@@ -588,7 +588,7 @@ fn analyse_one(
                 .map_or(String::new(), |_| format!(" block {}", bi + 1));
             println!(
                 "{name}{block}: {}{} [signature match: {}]",
-                report.verdict.summary,
+                report.verdict.summary(),
                 estimated_speed(args, &report),
                 matched.short()
             );
@@ -599,7 +599,7 @@ fn analyse_one(
                 a as f64 / fs,
                 report.stats.rms,
                 report.stats.kurtosis,
-                report.verdict.summary,
+                report.verdict.summary(),
                 estimated_speed(args, &report),
                 matched.short()
             );
@@ -821,7 +821,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
                 .join(", ")
         );
     }
-    let _ = writeln!(s, "verdict   {}", r.verdict.summary);
+    let _ = writeln!(s, "verdict   {}", r.verdict.summary());
     for e in &r.verdict.evidence {
         let _ = writeln!(s, "          - {e}");
     }

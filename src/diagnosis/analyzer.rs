@@ -6,8 +6,8 @@
 use super::evidence::{FloorEstimate, evidence_over_floor, mean_from_median};
 use super::lines::{LineCheck, LineKind, SearchSettings, check_lines};
 use super::speed::estimate_shaft_hz;
-use super::verdict::{ClassEvidence, FaultClass, Strength, Verdict, comb_of, score_class};
-use crate::bearing::{BearingGeometry, DefectFrequencies, Family};
+use super::verdict::{ClassEvidence, FaultClass, Reason, Verdict, score_class};
+use crate::bearing::{BearingGeometry, DefectFrequencies};
 use crate::dsp::envelope::{SesScratch, ses, whiten_in_place, whiten_reusing};
 use crate::dsp::kurtogram::{Kurtogram, kurtogram_with, levels};
 use crate::dsp::peaks::{local_maxima, median, median_in_place};
@@ -253,13 +253,13 @@ impl Analyzer {
                 class: FaultClass::NoSignal,
                 strength: None,
                 score: 0.0,
-                summary: String::new(),
+                reason: Reason::BlockTooShort,
                 evidence: Vec::new(),
             },
         };
-        if let Some(reason) = stats.no_signal_reason() {
-            report.verdict.summary = format!("no signal: {reason}");
-            report.verdict.evidence.push(reason);
+        if let Some(cause) = stats.no_signal_reason() {
+            report.verdict.reason = Reason::NoSignal { cause };
+            report.verdict.evidence.push(cause.to_string());
             return report;
         }
         let spare = self.spare_white.take();
@@ -268,7 +268,7 @@ impl Analyzer {
             Block::Consumed(x) => whiten_in_place(&mut self.fft, fs_hz, x, spare),
         };
         let Some(white) = white else {
-            report.verdict.summary = "no signal: block too short".into();
+            report.verdict.reason = Reason::BlockTooShort;
             return report;
         };
         if let Speed::Estimate {
@@ -432,7 +432,7 @@ impl Analyzer {
         report.bands = bands;
         let peak_threshold =
             -(self.settings.false_alarm / report.bands.len().max(1) as f64).log10();
-        decide(&mut report, peak_threshold);
+        super::rules::decide(&mut report, peak_threshold);
         self.spare_white = Some(white);
         report
     }
@@ -470,7 +470,7 @@ pub enum Speed {
 
 /// A peak of an envelope spectrum, tested against its local floor as if it were the
 /// only line looked for in the whole range (so its evidence is corrected for every bin).
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SesPeak {
     /// Frequency, Hz.
     pub hz: f64,
@@ -482,7 +482,7 @@ pub struct SesPeak {
 
 impl SesPeak {
     /// The peak as an unexplained line, for a verdict's evidence.
-    fn describe(&self, shaft_hz: f64) -> String {
+    pub(super) fn describe(&self, shaft_hz: f64) -> String {
         format!(
             "unexplained line {:.2} Hz ({:.3}x), {:+.1} dB, evidence {:.1}",
             self.hz,
@@ -565,7 +565,12 @@ fn raw_line_evidence(power: &[f32], df: f64, hz: f64, slip: f64, scratch: &mut V
 /// no spectrum of this resolution tells the two apart, and which expectation the peak
 /// happens to lie nearer is then noise — unless the line carries its own modulation
 /// sidebands on both sides (2xBSF ± FTF), which a shaft harmonic does not have.
-fn on_shaft_harmonic(l: &LineCheck, lines: &[LineCheck], threshold: f64, df: f64) -> bool {
+pub(super) fn on_shaft_harmonic(
+    l: &LineCheck,
+    lines: &[LineCheck],
+    threshold: f64,
+    df: f64,
+) -> bool {
     // Both sidebands: one alone may be another source's line that happens to sit there
     // (on the fan-end 6203, 2xBSF − FTF falls on the drive-end 6205's BPFO).
     let modulated = || match l.kind {
@@ -593,350 +598,14 @@ fn on_shaft_harmonic(l: &LineCheck, lines: &[LineCheck], threshold: f64, df: f64
 }
 
 /// How close two lines must be to be the same line: two bins, or 0.3 % of the frequency.
-fn near(df: f64, hz: f64) -> f64 {
+pub(super) fn near(df: f64, hz: f64) -> f64 {
     (2.0 * df).max(0.003 * hz)
-}
-
-/// The significant SES peaks of band `bi` that nothing accounts for: not a shaft harmonic,
-/// not a significant line of any class, not in `comb`.
-fn unexplained(report: &Report, bi: usize, comb: &[f64], peak_threshold: f64) -> Vec<SesPeak> {
-    let b = &report.bands[bi];
-    let df = b.ses.df_hz;
-    let fr = report.shaft_hz;
-    b.top_peaks
-        .iter()
-        .filter(|p| p.evidence >= peak_threshold)
-        .filter(|p| {
-            let k = (p.hz / fr).round().max(1.0);
-            let on_shaft = (p.hz - k * fr).abs() <= near(df, p.hz);
-            let on_line = b.lines.iter().any(|l| {
-                l.testable
-                    && l.carrier_found
-                    && l.evidence >= report.line_threshold
-                    && (l.found_hz - p.hz).abs() <= near(df, p.hz)
-            });
-            let on_comb = comb.iter().any(|&hz| (hz - p.hz).abs() <= near(df, p.hz));
-            !(on_shaft || on_line || on_comb)
-        })
-        .copied()
-        .collect()
-}
-
-fn describe_peaks(peaks: &[SesPeak], fr: f64) -> String {
-    peaks
-        .iter()
-        .take(3)
-        .map(|p| {
-            format!(
-                "{:.1} Hz ({:.2}x shaft, {:+.1} dB)",
-                p.hz,
-                p.hz / fr,
-                p.snr_db
-            )
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// Picks the class and the band that carries it.
-fn decide(report: &mut Report, peak_threshold: f64) {
-    let mut best: Option<(usize, &ClassEvidence)> = None;
-    for (i, b) in report.bands.iter().enumerate() {
-        for c in &b.classes {
-            if best.is_none_or(|(_, e)| c.score > e.score) {
-                best = Some((i, c));
-            }
-        }
-    }
-    let stats = report.stats;
-    let Some((band_index, top)) = best.filter(|(_, e)| e.score > 0.0) else {
-        report.chosen = Some(0);
-        let fr = report.shaft_hz;
-        let strays: Vec<(usize, Vec<SesPeak>)> = (0..report.bands.len())
-            .map(|i| (i, unexplained(report, i, &[], peak_threshold)))
-            .filter(|(_, v)| !v.is_empty())
-            .collect();
-        if let Some((i, peaks)) = strays
-            .into_iter()
-            .max_by(|a, b| a.1[0].evidence.total_cmp(&b.1[0].evidence))
-        {
-            report.chosen = Some(i);
-            report.verdict = Verdict {
-                class: FaultClass::Unclassified,
-                strength: None,
-                score: 0.0,
-                summary: format!(
-                    "abnormal, no defect family: envelope lines at {} match no defect frequency of the bearing nor the shaft speed (check the bearing, the speed, or another source)",
-                    describe_peaks(&peaks, fr)
-                ),
-                evidence: peaks.iter().map(|p| p.describe(fr)).collect(),
-            };
-            return;
-        }
-        let sk = report
-            .kurtogram
-            .as_ref()
-            .and_then(|k| k.best())
-            .map_or(0.0, |c| c.band.kurtosis);
-        if report.raw_ftf_evidence >= report.line_threshold {
-            report.verdict = Verdict {
-                class: FaultClass::Cage,
-                strength: Some(Strength::Weak),
-                score: report.raw_ftf_evidence - report.line_threshold,
-                summary: format!(
-                    "cage defect (Weak): a line at FTF {:.2} Hz in the raw spectrum (evidence {:.1}) and no impacts in the envelope",
-                    report.frequencies.ftf_hz, report.raw_ftf_evidence
-                ),
-                evidence: vec![
-                    "the cage shakes the machine once per revolution of the cage, without the impact series of a race or ball defect".into(),
-                ],
-            };
-            return;
-        }
-        if stats.kurtosis > 6.0 {
-            report.verdict = Verdict {
-                class: FaultClass::Unclassified,
-                strength: None,
-                score: 0.0,
-                summary: format!(
-                    "abnormal, no defect family: impulsive signal (kurtosis {:.1}, crest {:.1}) but no defect line is significant",
-                    stats.kurtosis, stats.crest
-                ),
-                evidence: vec![
-                    format!(
-                        "kurtosis {:.1} (3 for a healthy, Gaussian-like signal)",
-                        stats.kurtosis
-                    ),
-                    format!("largest spectral kurtosis {sk:.2}"),
-                ],
-            };
-        } else {
-            report.verdict = Verdict {
-                class: FaultClass::Normal,
-                strength: None,
-                score: 0.0,
-                summary: "normal: no defect line is significant".into(),
-                evidence: vec![format!(
-                    "kurtosis {:.1}, crest {:.1}; no line above evidence {:.1}",
-                    stats.kurtosis, stats.crest, report.line_threshold
-                )],
-            };
-        }
-        return;
-    };
-    let top = top.clone();
-    report.chosen = Some(band_index);
-    // The runner-up class in the same band, counting only the lines that the winner's
-    // fault does not explain (its carriers with their modulation sidebands).
-    let runner = {
-        let b = &report.bands[band_index];
-        let df = b.ses.df_hz;
-        let f = &report.frequencies;
-        let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
-        let explained = |l: &LineCheck| {
-            on_shaft_harmonic(l, &b.lines, report.line_threshold, df)
-                || comb
-                    .iter()
-                    .any(|&hz| (l.found_hz - hz).abs() <= near(df, hz))
-        };
-        FaultClass::DEFECTS
-            .iter()
-            .filter(|&&c| c != top.class)
-            .map(|&c| score_class(c, &b.lines, report.line_threshold, &explained))
-            .max_by(|a, b| a.score.total_cmp(&b.score))
-    };
-    {
-        let b = &report.bands[band_index];
-        let f = &report.frequencies;
-        let comb = comb_of(top.class, &b.lines, f.shaft_hz, f.ftf_hz);
-        // The unexplained lines of every band examined, not only the winner's: a line
-        // that no family explains is evidence of another source wherever it shows (the
-        // band that carries a class is one of several looked at, and which one carries
-        // it changes with the sample rate and the kurtogram's tree).
-        let mut strays: Vec<SesPeak> = Vec::new();
-        for (i, other) in report.bands.iter().enumerate() {
-            if i == band_index {
-                strays.extend(unexplained(report, i, &comb, peak_threshold));
-            } else {
-                let mut c = comb_of(top.class, &other.lines, f.shaft_hz, f.ftf_hz);
-                c.extend_from_slice(&comb);
-                strays.extend(unexplained(report, i, &c, peak_threshold));
-            }
-        }
-        strays.sort_by(|a, b| b.evidence.total_cmp(&a.evidence));
-        let best_line = b
-            .lines
-            .iter()
-            .filter(|l| l.class == top.class && l.testable && l.carrier_found)
-            .map(|l| l.evidence)
-            .fold(0.0, f64::max);
-        if let Some(p) = strays.first().filter(|p| p.evidence > best_line) {
-            let fr = f.shaft_hz;
-            report.verdict = Verdict {
-                class: FaultClass::Unclassified,
-                strength: None,
-                score: top.score,
-                summary: format!(
-                    "abnormal, no defect family: {} lines are present (score {:.1}), but a stronger envelope line at {:.1} Hz ({:.2}x shaft) matches no defect frequency",
-                    top.class,
-                    top.score,
-                    p.hz,
-                    p.hz / fr
-                ),
-                evidence: top
-                    .carried_by
-                    .iter()
-                    .cloned()
-                    .chain(strays.iter().map(|p| p.describe(fr)))
-                    .collect(),
-            };
-            return;
-        }
-    }
-    let strength = if top.score > 30.0 {
-        Strength::Strong
-    } else if top.score > 6.0 {
-        Strength::Clear
-    } else {
-        Strength::Weak
-    };
-    let band = report.bands[band_index].ses.band;
-    let mut evidence = top.carried_by.clone();
-    evidence.push(format!(
-        "band {:.0}-{:.0} Hz ({}), SK {:.2}",
-        band.lo_hz, band.hi_hz, report.bands[band_index].role, band.kurtosis
-    ));
-    if let Some(r) = &runner
-        && r.score > 0.25 * top.score
-    {
-        report.verdict = Verdict {
-            class: FaultClass::Unclassified,
-            strength: None,
-            score: top.score,
-            summary: format!(
-                "abnormal, no defect family: lines of both {} (score {:.1}) and {} (score {:.1})",
-                top.class, top.score, r.class, r.score
-            ),
-            evidence: top
-                .carried_by
-                .iter()
-                .chain(r.carried_by.iter())
-                .cloned()
-                .collect(),
-        };
-        return;
-    }
-    // The rolling-element set: when only the FTF family speaks, the impacts are modulated
-    // once per cage revolution without a spin-frequency series; that is read as a ball
-    // defect carried through the load zone by the cage, and said so.
-    let class = top.class;
-    if class == FaultClass::Ball {
-        let b = &report.bands[band_index];
-        let significant = |l: &&LineCheck| {
-            l.class == FaultClass::Ball
-                && l.testable
-                && l.carrier_found
-                && l.evidence >= report.line_threshold
-        };
-        let of = |l: &LineCheck| match l.kind {
-            LineKind::Harmonic { family, .. } | LineKind::Sideband { family, .. } => Some(family),
-            LineKind::Shaft { .. } => None,
-        };
-        // The spin series: the ball's impacts on both races at 2xBSF, shown by its
-        // fundamental, two of its carriers, or a carrier with the cage's modulation (an
-        // FTF sideband beside a carrier that carries it; shaft-spaced combs of other
-        // sources do not put lines FTF apart). A line at BSF, or one higher harmonic of
-        // 2xBSF alone, is no such series: impacts once per spin revolution have a comb
-        // of harmonics whose second is 2xBSF, and at low orders such lines fall on other
-        // families' shaft sidebands (for the 6205, BSF at 2.357x beside BPFI − 3x at
-        // 2.415x).
-        let (mut spin_carriers, mut spin_fundamental, mut spin_sideband) = (0, false, false);
-        let mut cage_lines = 0;
-        for l in b.lines.iter().filter(significant) {
-            match l.kind {
-                LineKind::Harmonic {
-                    family: Family::TwoBsf,
-                    h,
-                } => {
-                    spin_carriers += 1;
-                    spin_fundamental |= h == 1;
-                }
-                LineKind::Sideband {
-                    family: Family::TwoBsf,
-                    ..
-                } => spin_sideband = true,
-                LineKind::Harmonic {
-                    family: Family::Ftf,
-                    ..
-                } => cage_lines += 1,
-                _ => {}
-            }
-        }
-        let spin_lines = spin_fundamental || spin_carriers >= 2 || spin_sideband;
-        // The load zone gates a ball's impacts once per cage revolution: a pulse-shaped
-        // modulation, whose Fourier series has more than one FTF harmonic (a gate open
-        // for a third of the revolution: 2xFTF at half the fundamental). One FTF line
-        // alone is a sinusoidal wobble at the cage rate, not that gating.
-        if !spin_lines && cage_lines < 2 {
-            let only_cage = b
-                .lines
-                .iter()
-                .filter(significant)
-                .all(|l| of(l) == Some(Family::Ftf));
-            let spin_line = b
-                .lines
-                .iter()
-                .filter(significant)
-                .find(|l| of(l) == Some(Family::Bsf));
-            let summary = match spin_line {
-                _ if only_cage => format!(
-                    "abnormal, no defect family: one line at the cage frequency ({}) and no impact series; a ball carried through the load zone would show FTF harmonics or 2xBSF",
-                    top.carried_by.first().cloned().unwrap_or_default()
-                ),
-                Some(l) => format!(
-                    "abnormal, no defect family: a line at the ball spin frequency (BSF at {:.2} Hz, evidence {:.1}) and no 2xBSF series or cage modulation; impacts once per spin revolution would show its harmonic 2xBSF",
-                    l.found_hz, l.evidence
-                ),
-                None => format!(
-                    "abnormal, no defect family: ball lines ({}) without a 2xBSF series or cage modulation; a ball defect's impacts show 2xBSF or two of its harmonics",
-                    top.carried_by.join("; ")
-                ),
-            };
-            report.verdict = Verdict {
-                class: FaultClass::Unclassified,
-                strength: None,
-                score: top.score,
-                summary,
-                evidence,
-            };
-            return;
-        }
-        if !spin_lines {
-            evidence.push(
-                "FTF family without a 2xBSF series: the impacts are modulated once per cage revolution, as a ball defect carried through the load zone makes them (a cage defect that strikes would look alike)"
-                    .into(),
-            );
-        }
-    }
-    report.verdict = Verdict {
-        class,
-        strength: Some(strength),
-        score: top.score,
-        summary: format!(
-            "{} defect ({:?}, score {:.1}): {}",
-            class,
-            strength,
-            top.score,
-            top.carried_by.first().cloned().unwrap_or_default()
-        ),
-        evidence,
-    };
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bearing::Catalogue;
+    use crate::bearing::{Catalogue, Family};
     use crate::dsp::test_util::{Lcg, impulse_train};
 
     const FS: f64 = 12_000.0;
@@ -967,7 +636,12 @@ mod tests {
         let mut rng = Lcg::new(5);
         let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
         let r = verdict(&x, "cwru-6205");
-        assert_eq!(r.verdict.class, FaultClass::Normal, "{}", r.verdict.summary);
+        assert_eq!(
+            r.verdict.class,
+            FaultClass::Normal,
+            "{}",
+            r.verdict.summary()
+        );
     }
 
     /// White noise whose level wobbles sinusoidally (±30 %) at `hz`: one envelope line
@@ -1007,7 +681,7 @@ mod tests {
                 let x: Vec<f32> = (0..len).map(|_| rng.normal() as f32).collect();
                 let r = analyzer.analyze(&x, fs, rpm / 60.0, bearing);
                 if r.verdict.class != FaultClass::Normal {
-                    misses.push(format!("{name} {rpm} r/min: {}", r.verdict.summary));
+                    misses.push(format!("{name} {rpm} r/min: {}", r.verdict.summary()));
                 }
             }
         }
@@ -1055,7 +729,7 @@ mod tests {
             r.verdict.class,
             FaultClass::Unclassified,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
         // Impacts gated on for a third of each cage revolution, as a load zone does: FTF
         // and its harmonics.
@@ -1071,7 +745,7 @@ mod tests {
             })
             .collect();
         let r = verdict(&gated, "cwru-6205");
-        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary());
     }
 
     #[test]
@@ -1088,12 +762,12 @@ mod tests {
             r.verdict.class,
             FaultClass::Unclassified,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
         assert!(
-            r.verdict.summary.contains("ball spin frequency"),
-            "{}",
-            r.verdict.summary
+            matches!(r.verdict.reason, Reason::LoneSpinLine { .. }),
+            "{:?}",
+            r.verdict.reason
         );
         // Impacts once per spin revolution: BSF and its harmonics, 2xBSF among them.
         let x = impulse_train(FS, 120_000, f.bsf_hz, 3_000.0, 0.05, 0.0, 19);
@@ -1103,7 +777,7 @@ mod tests {
             .map(|&v| (f64::from(v) + 0.02 * rng.normal()) as f32)
             .collect();
         let r = verdict(&impacts, "cwru-6205");
-        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary());
     }
 
     #[test]
@@ -1122,7 +796,7 @@ mod tests {
             r.verdict.class,
             FaultClass::OuterRace,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
         // Inner race: turns with the shaft through the load zone.
         let r = verdict(&fault(f.bpfi_hz, SHAFT_HZ, 0.8, 2), "cwru-6205");
@@ -1130,11 +804,11 @@ mod tests {
             r.verdict.class,
             FaultClass::InnerRace,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
         // Ball: strikes at 2xBSF, carried through the load zone by the cage.
         let r = verdict(&fault(2.0 * f.bsf_hz, f.ftf_hz, 0.8, 3), "cwru-6205");
-        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary);
+        assert_eq!(r.verdict.class, FaultClass::Ball, "{}", r.verdict.summary());
     }
 
     #[test]
@@ -1193,14 +867,14 @@ mod tests {
             r.verdict.class,
             FaultClass::OuterRace,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
         let r = verdict(&fault(f.bpfi_hz, SHAFT_HZ, 0.8, 5), "cwru-6203");
         assert_eq!(
             r.verdict.class,
             FaultClass::InnerRace,
             "{}",
-            r.verdict.summary
+            r.verdict.summary()
         );
     }
 

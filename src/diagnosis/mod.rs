@@ -16,9 +16,10 @@
 pub mod analyzer;
 pub mod evidence;
 pub mod lines;
+pub mod rules;
 pub mod speed;
 pub mod verdict;
 
 pub use analyzer::{Analyzer, Report, Settings, Speed};
 pub use lines::{LineCheck, LineKind};
-pub use verdict::{ClassEvidence, FaultClass, Verdict};
+pub use verdict::{ClassEvidence, FaultClass, Reason, Verdict};

@@ -2,8 +2,10 @@
 //! carry it — or an honest "unclassified" when the signal is abnormal but no defect
 //! family explains it.
 
+use super::analyzer::SesPeak;
 use super::lines::{LineCheck, LineKind};
 use crate::bearing::Family;
+use crate::dsp::stats::NoSignal;
 
 /// Fault classes, plus the two outcomes that are not a bearing class.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -95,7 +97,7 @@ pub enum Strength {
 }
 
 /// The conclusion for a block.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone)]
 pub struct Verdict {
     /// The class.
     pub class: FaultClass,
@@ -103,10 +105,180 @@ pub struct Verdict {
     pub strength: Option<Strength>,
     /// The winning score (evidence units), 0 when none.
     pub score: f64,
-    /// One sentence for a person.
-    pub summary: String,
+    /// Which rule decided, with the figures it decided on; [`Verdict::summary`] renders
+    /// it for a person.
+    pub reason: Reason,
     /// The lines and facts that carry the verdict.
     pub evidence: Vec<String>,
+}
+
+impl Verdict {
+    /// One sentence for a person: the class, and why.
+    pub fn summary(&self) -> String {
+        match &self.reason {
+            Reason::NoSignal { cause } => format!("no signal: {cause}"),
+            Reason::BlockTooShort => "no signal: block too short".into(),
+            Reason::UnexplainedLines { peaks, shaft_hz } => format!(
+                "abnormal, no defect family: envelope lines at {} match no defect frequency of the bearing nor the shaft speed (check the bearing, the speed, or another source)",
+                describe_peaks(peaks, *shaft_hz)
+            ),
+            Reason::CageInRawSpectrum { ftf_hz, evidence } => format!(
+                "cage defect (Weak): a line at FTF {ftf_hz:.2} Hz in the raw spectrum (evidence {evidence:.1}) and no impacts in the envelope"
+            ),
+            Reason::ImpulsiveWithoutLines { kurtosis, crest } => format!(
+                "abnormal, no defect family: impulsive signal (kurtosis {kurtosis:.1}, crest {crest:.1}) but no defect line is significant"
+            ),
+            Reason::NoSignificantLine => "normal: no defect line is significant".into(),
+            Reason::StrongerUnexplainedLine {
+                class,
+                score,
+                hz,
+                shaft_hz,
+            } => format!(
+                "abnormal, no defect family: {class} lines are present (score {score:.1}), but a stronger envelope line at {hz:.1} Hz ({:.2}x shaft) matches no defect frequency",
+                hz / shaft_hz
+            ),
+            Reason::TwoFamilies {
+                first,
+                first_score,
+                second,
+                second_score,
+            } => format!(
+                "abnormal, no defect family: lines of both {first} (score {first_score:.1}) and {second} (score {second_score:.1})"
+            ),
+            Reason::LoneCageLine { line } => format!(
+                "abnormal, no defect family: one line at the cage frequency ({line}) and no impact series; a ball carried through the load zone would show FTF harmonics or 2xBSF"
+            ),
+            Reason::LoneSpinLine { hz, evidence } => format!(
+                "abnormal, no defect family: a line at the ball spin frequency (BSF at {hz:.2} Hz, evidence {evidence:.1}) and no 2xBSF series or cage modulation; impacts once per spin revolution would show its harmonic 2xBSF"
+            ),
+            Reason::BallLinesWithoutSeries { lines } => format!(
+                "abnormal, no defect family: ball lines ({}) without a 2xBSF series or cage modulation; a ball defect's impacts show 2xBSF or two of its harmonics",
+                lines.join("; ")
+            ),
+            Reason::Defect { line } => {
+                let strength = self.strength.map_or_else(String::new, |s| format!("{s:?}"));
+                format!(
+                    "{} defect ({strength}, score {:.1}): {line}",
+                    self.class, self.score
+                )
+            }
+        }
+    }
+}
+
+/// The JSON of a verdict carries the typed reason and its sentence.
+impl serde::Serialize for Verdict {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut v = s.serialize_struct("Verdict", 6)?;
+        v.serialize_field("class", &self.class)?;
+        v.serialize_field("strength", &self.strength)?;
+        v.serialize_field("score", &self.score)?;
+        v.serialize_field("summary", &self.summary())?;
+        v.serialize_field("reason", &self.reason)?;
+        v.serialize_field("evidence", &self.evidence)?;
+        v.end()
+    }
+}
+
+/// Why a verdict is what it is: one variant per rule of the verdict (see
+/// `diagnosis::rules`), with the figures the rule read.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "code", rename_all = "snake_case")]
+pub enum Reason {
+    /// The block carries no signal.
+    NoSignal {
+        /// What is wrong with it.
+        cause: NoSignal,
+    },
+    /// The block is too short to whiten.
+    BlockTooShort,
+    /// No class scored, but significant envelope lines stand that neither the bearing
+    /// nor the shaft explains.
+    UnexplainedLines {
+        /// The strongest of them (at most three).
+        peaks: Vec<SesPeak>,
+        /// Shaft speed, Hz.
+        shaft_hz: f64,
+    },
+    /// No class scored in the envelope, but FTF stands in the raw spectrum.
+    CageInRawSpectrum {
+        /// FTF, Hz.
+        ftf_hz: f64,
+        /// Evidence of the raw FTF line.
+        evidence: f64,
+    },
+    /// No line is significant, but the signal is impulsive.
+    ImpulsiveWithoutLines {
+        /// Kurtosis of the block.
+        kurtosis: f64,
+        /// Crest factor of the block.
+        crest: f64,
+    },
+    /// No line is significant and nothing is abnormal.
+    NoSignificantLine,
+    /// A class scored, but a stronger envelope line matches no defect frequency.
+    StrongerUnexplainedLine {
+        /// The class whose lines are present.
+        class: FaultClass,
+        /// Its score.
+        score: f64,
+        /// Frequency of the unexplained line, Hz.
+        hz: f64,
+        /// Shaft speed, Hz.
+        shaft_hz: f64,
+    },
+    /// Two classes scored, the second too close to the first to name one.
+    TwoFamilies {
+        /// The winning class.
+        first: FaultClass,
+        /// Its score.
+        first_score: f64,
+        /// The runner-up.
+        second: FaultClass,
+        /// Its score, counting only lines the winner does not explain.
+        second_score: f64,
+    },
+    /// Ball lines, but only one line at the cage frequency and no impact series.
+    LoneCageLine {
+        /// The line, as labelled in the evidence.
+        line: String,
+    },
+    /// Ball lines, but only a line at BSF and no 2xBSF series or cage modulation.
+    LoneSpinLine {
+        /// Frequency of the BSF line, Hz.
+        hz: f64,
+        /// Its evidence.
+        evidence: f64,
+    },
+    /// Ball lines without a 2xBSF series or cage modulation.
+    BallLinesWithoutSeries {
+        /// The lines, as labelled in the evidence.
+        lines: Vec<String>,
+    },
+    /// A defect class stands on its lines.
+    Defect {
+        /// Its strongest line, as labelled in the evidence.
+        line: String,
+    },
+}
+
+/// The first three peaks, for a sentence.
+fn describe_peaks(peaks: &[SesPeak], fr: f64) -> String {
+    peaks
+        .iter()
+        .take(3)
+        .map(|p| {
+            format!(
+                "{:.1} Hz ({:.2}x shaft, {:+.1} dB)",
+                p.hz,
+                p.hz / fr,
+                p.snr_db
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Scores one class: the sum, over its significant lines that `explained` does not

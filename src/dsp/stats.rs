@@ -205,25 +205,59 @@ impl TimeStats {
     /// Why this block carries no usable vibration signal, if it does not: all samples
     /// equal, or the signal moves over so few quantisation levels that it is the ADC's
     /// noise of a stopped machine or a dead sensor.
-    pub fn no_signal_reason(&self) -> Option<String> {
+    pub fn no_signal_reason(&self) -> Option<NoSignal> {
         if self.n == 0 {
-            return Some("empty block".into());
+            return Some(NoSignal::Empty);
         }
         if !(self.rms.is_finite() && self.mean.is_finite()) {
-            return Some(
-                "the block holds samples that are not finite numbers (NaN or infinity)".into(),
-            );
+            return Some(NoSignal::NotFinite);
         }
         if self.rms == 0.0 {
-            return Some("flat line: every sample has the same value".into());
+            return Some(NoSignal::Flat);
         }
         if self.levels < 48 {
-            return Some(format!(
-                "only {} distinct sample values (RMS {:.3e}): the machine is stopped or the sensor is dead",
-                self.levels, self.rms
-            ));
+            return Some(NoSignal::FewLevels {
+                levels: self.levels,
+                rms: self.rms,
+            });
         }
         None
+    }
+}
+
+/// Why a block carries no usable vibration signal.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoSignal {
+    /// The block holds no samples.
+    Empty,
+    /// Some samples are NaN or infinite.
+    NotFinite,
+    /// Every sample has the same value.
+    Flat,
+    /// The signal moves over fewer than 48 quantisation levels: the ADC's noise of a
+    /// stopped machine or a dead sensor.
+    FewLevels {
+        /// Distinct sample values.
+        levels: usize,
+        /// RMS of the block, in its unit.
+        rms: f64,
+    },
+}
+
+impl std::fmt::Display for NoSignal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NoSignal::Empty => f.write_str("empty block"),
+            NoSignal::NotFinite => {
+                f.write_str("the block holds samples that are not finite numbers (NaN or infinity)")
+            }
+            NoSignal::Flat => f.write_str("flat line: every sample has the same value"),
+            NoSignal::FewLevels { levels, rms } => write!(
+                f,
+                "only {levels} distinct sample values (RMS {rms:.3e}): the machine is stopped or the sensor is dead"
+            ),
+        }
     }
 }
 
@@ -295,11 +329,9 @@ mod tests {
     fn non_finite_samples_are_no_signal() {
         let mut x: Vec<f32> = (0..1000).map(|i| (i as f32 * 0.1).sin()).collect();
         x[500] = f32::NAN;
-        assert!(
-            TimeStats::of(&x)
-                .no_signal_reason()
-                .unwrap()
-                .contains("not finite")
+        assert_eq!(
+            TimeStats::of(&x).no_signal_reason(),
+            Some(NoSignal::NotFinite)
         );
         x[500] = f32::INFINITY;
         assert!(TimeStats::of(&x).no_signal_reason().is_some());

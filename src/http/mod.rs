@@ -226,6 +226,7 @@ fn summary(s: &AppState, c: &Channel) -> Value {
             "class": r.verdict.class,
             "strength": r.verdict.strength,
             "summary": r.verdict.summary,
+            "reason": r.verdict.reason,
         })),
         "shaft_rpm": r.map(|r| r.shaft_rpm),
         "velocity_rms_mm_s": r.map(|r| r.stats.velocity_rms_mm_s),

@@ -91,6 +91,8 @@ pub struct VerdictView {
     pub score: f64,
     /// One sentence.
     pub summary: String,
+    /// Which rule decided, with its figures (the sentence's typed form).
+    pub reason: crate::diagnosis::Reason,
     /// The lines and facts that carry it.
     pub evidence: Vec<String>,
 }

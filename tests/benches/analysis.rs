@@ -176,7 +176,7 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "{name}: {} samples, verdict: {}",
         x.len(),
-        r.verdict.summary
+        r.verdict.summary()
     );
     c.bench_function("analyze whole CWRU record (121k samples)", |b| {
         b.iter(|| black_box(analyzer.analyze(black_box(&x), fs, shaft_hz, &bearing)))
@@ -207,7 +207,7 @@ fn bench(c: &mut Criterion) {
     let r = analyzer.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k));
     eprintln!(
         "daemon window (65536 samples at 25.6 kHz, kurtogram reused): verdict: {}",
-        r.verdict.summary
+        r.verdict.summary()
     );
     let log = transforms_of(&mut analyzer, |a| {
         a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k))

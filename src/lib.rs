@@ -26,6 +26,14 @@
 //! - [`runtime`]: wiring, the demo publisher, signals and shutdown.
 //! - [`cli`]: the subcommands of the binary.
 
+/// The version of the analysis chain: the simulator, the bearing kinematics, the signal
+/// processing, the diagnosis and the signature vector. Bumped by hand whenever a change
+/// moves a result (a verdict, a score, a signature); `tests/chain_version.rs` pins the
+/// results of fixed inputs with it and fails when they change without a bump. A
+/// signature library built by another version is rebuilt, one built by this version is
+/// reused whatever else changed (a comment, a refactor, a test).
+pub const CHAIN_VERSION: u32 = 1;
+
 pub mod alarms;
 pub mod bearing;
 pub mod cli;

@@ -4,8 +4,8 @@
 //! library instead of being simulated again.
 
 use super::library::{
-    BearingSignatures, CHAIN_REVISION, FORMAT_VERSION, Fnv, Library, SOFTWARE_VERSION, Signature,
-    SignatureClass, analysis_settings, orders_of, quantize,
+    BearingSignatures, FORMAT_VERSION, Fnv, Library, SOFTWARE_VERSION, Signature, SignatureClass,
+    analysis_settings, chain_revision, orders_of, quantize,
 };
 use super::spec::LibrarySpec;
 use super::vector::evidence_of;
@@ -117,7 +117,7 @@ pub fn entry_key(
 ) -> String {
     Fnv::default()
         .str(SOFTWARE_VERSION)
-        .str(CHAIN_REVISION)
+        .str(&chain_revision())
         .bytes(&FORMAT_VERSION.to_le_bytes())
         .str(model_toml)
         .f64(spec.record_seconds)

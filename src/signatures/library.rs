@@ -9,7 +9,7 @@
 //!   "format": "rotorwatch-signatures",     // what the file is
 //!   "format_version": 2,                    // this layout; another number is refused
 //!   "software_version": "0.1.0",            // rotorwatch that built it
-//!   "chain_revision": "4be1…",              // fingerprint of the simulator and chain sources
+//!   "chain_revision": "1",                  // the analysis-chain version (CHAIN_VERSION)
 //!   "created_unix_s": 1765530000,
 //!   "parameter_hash": "9f3c…",              // FNV-1a 64 of spec + model + analysis
 //!   "spec": { … },                          // the [signatures] table it was built from
@@ -36,7 +36,7 @@
 //! another `format_version`, a `parameter_hash` that does not follow from its own spec
 //! and model hash, or a `checksum` that does not match its content (an edit or a torn
 //! write). [`Library::check_parameters`] refuses one built for other parameters or by
-//! another revision of the simulator and analysis chain ([`CHAIN_REVISION`]).
+//! another revision of the simulator and analysis chain ([`crate::CHAIN_VERSION`]).
 //!
 //! Version 1 had no `chain_revision`: a library built before the analysis changed was
 //! reused as if it were current. Version 1 files are refused, with the advice to rebuild.
@@ -61,11 +61,13 @@ pub const DEFAULT_LIBRARY_PATH: &str = "rotorwatch-data/signatures.json";
 /// The software version written into libraries and entry keys.
 pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");
 
-/// Fingerprint of the sources a signature depends on (the simulator, the bearing
-/// kinematics, the analysis chain and the vector extraction; see `src/build.rs`): between
-/// releases the crate version stays while these change, and a signature made by other
-/// code than the code that matches against it would be stale without saying so.
-pub const CHAIN_REVISION: &str = env!("ROTORWATCH_CHAIN_REVISION");
+/// The analysis-chain version ([`crate::CHAIN_VERSION`]) as libraries and entry keys write
+/// it: between releases the crate version stays while the chain changes, and a signature
+/// made by another chain than the one that matches against it would be stale without
+/// saying so.
+pub fn chain_revision() -> String {
+    crate::CHAIN_VERSION.to_string()
+}
 
 /// Why a library could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -208,7 +210,7 @@ pub struct LibraryFile {
     pub format_version: u32,
     /// The rotorwatch that built it.
     pub software_version: String,
-    /// [`CHAIN_REVISION`] of the rotorwatch that built it.
+    /// [`chain_revision`] of the rotorwatch that built it.
     pub chain_revision: String,
     /// When it was built, UNIX seconds.
     pub created_unix_s: u64,
@@ -508,10 +510,11 @@ impl Library {
             path: self.path.clone(),
             detail,
         };
-        if self.file.chain_revision != CHAIN_REVISION {
+        if self.file.chain_revision != chain_revision() {
             return Err(other(format!(
-                "another revision of the simulator or the analysis chain: {}, this rotorwatch {CHAIN_REVISION}",
-                self.file.chain_revision
+                "another revision of the simulator or the analysis chain: {}, this rotorwatch {}",
+                self.file.chain_revision,
+                chain_revision()
             )));
         }
         if self.file.model_hash != model_hash(model_toml) {
@@ -570,7 +573,7 @@ impl Library {
             format: FORMAT_NAME.into(),
             format_version: FORMAT_VERSION,
             software_version: SOFTWARE_VERSION.into(),
-            chain_revision: CHAIN_REVISION.into(),
+            chain_revision: chain_revision(),
             created_unix_s,
             parameter_hash: parameter_hash(spec, &mh),
             spec: spec.clone(),

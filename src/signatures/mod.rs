@@ -30,8 +30,7 @@ pub mod vector;
 
 pub use build::{BuildError, BuildProgress, BuildRequest, Built, build, simulate_record};
 pub use library::{
-    CHAIN_REVISION, DEFAULT_LIBRARY_PATH, FORMAT_VERSION, Library, LibraryError, Signature,
-    SignatureClass,
+    DEFAULT_LIBRARY_PATH, FORMAT_VERSION, Library, LibraryError, Signature, SignatureClass,
 };
 pub use matching::{ClassSimilarity, Match, MatchUnavailable};
 pub use spec::LibrarySpec;

@@ -42,6 +42,7 @@ pub enum Family {
     /// Ball (rolling element) spin frequency.
     Bsf,
     /// Twice the ball spin frequency: a ball defect strikes both races once per spin.
+    #[serde(rename = "2xbsf")]
     TwoBsf,
     /// Ball pass frequency, outer race.
     Bpfo,
@@ -67,6 +68,18 @@ impl Family {
             Family::TwoBsf => "2xBSF",
             Family::Bpfo => "BPFO",
             Family::Bpfi => "BPFI",
+        }
+    }
+
+    /// The one stable identifier of the family in JSON, metrics, the API and alarm
+    /// rules: `ftf`, `bsf`, `2xbsf`, `bpfo`, `bpfi`.
+    pub fn id(self) -> &'static str {
+        match self {
+            Family::Ftf => "ftf",
+            Family::Bsf => "bsf",
+            Family::TwoBsf => "2xbsf",
+            Family::Bpfo => "bpfo",
+            Family::Bpfi => "bpfi",
         }
     }
 }
@@ -337,6 +350,15 @@ impl Catalogue {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_family_is_spelt_the_same_in_json_as_in_metrics() {
+        for f in Family::ALL {
+            let json = serde_json::to_string(&f).unwrap();
+            assert_eq!(json, format!("\"{}\"", f.id()), "{f:?}");
+        }
+        assert_eq!(Family::TwoBsf.id(), "2xbsf");
+    }
 
     fn rel(a: f64, b: f64) -> f64 {
         ((a - b) / b).abs()

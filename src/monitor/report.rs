@@ -10,15 +10,9 @@ use serde::Serialize;
 /// Points a served spectrum is reduced to (peak-hold, so no line is lost).
 pub const SPECTRUM_POINTS: usize = 4096;
 
-/// The metric label of a defect family.
+/// The metric label of a defect family ([`Family::id`]).
 pub fn family_id(f: Family) -> &'static str {
-    match f {
-        Family::Ftf => "ftf",
-        Family::Bsf => "bsf",
-        Family::TwoBsf => "2xbsf",
-        Family::Bpfo => "bpfo",
-        Family::Bpfi => "bpfi",
-    }
+    f.id()
 }
 
 /// Time-domain statistics of a window, in m/s² (velocity in m/s).

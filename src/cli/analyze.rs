@@ -607,7 +607,7 @@ fn analyse_one(
                 .map_or(String::new(), |_| format!(" block {}", bi + 1));
             println!(
                 "{name}{block}: {}{} [signature match: {}]",
-                report.verdict.summary,
+                report.verdict.summary(),
                 estimated_speed(args, &report),
                 matched.short()
             );
@@ -618,7 +618,7 @@ fn analyse_one(
                 a as f64 / fs,
                 report.stats.rms,
                 report.stats.kurtosis,
-                report.verdict.summary,
+                report.verdict.summary(),
                 estimated_speed(args, &report),
                 matched.short()
             );
@@ -840,7 +840,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
                 .join(", ")
         );
     }
-    let _ = writeln!(s, "verdict   {}", r.verdict.summary);
+    let _ = writeln!(s, "verdict   {}", r.verdict.summary());
     for e in &r.verdict.evidence {
         let _ = writeln!(s, "          - {e}");
     }

@@ -83,6 +83,14 @@ pub struct PublishArgs {
     /// Longest wait for a subscriber with a full buffer before the frame is dropped for it.
     #[arg(long = "max-block-ms", default_value_t = 100, value_name = "MS")]
     pub max_block_ms: u64,
+    /// Publish in bursts of N samples per channel (a burst sensor): each burst's frames
+    /// carry the burst flags and id of the frame ABI.
+    #[arg(long = "burst-samples", value_name = "N")]
+    pub burst_samples: Option<u32>,
+    /// With --burst-samples: a burst starts every S seconds (its frames go out at once, as
+    /// a sensor uploads its record); with --rate max the bursts follow each other at once.
+    #[arg(long = "burst-period", value_name = "S", requires = "burst_samples")]
+    pub burst_period: Option<f64>,
     /// Print a summary as JSON on stdout at the end.
     #[arg(long)]
     pub json: bool,
@@ -302,6 +310,12 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
     if a.fs.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
         return Err(usage("--fs must be a positive rate in Hz"));
     }
+    if a.burst_samples == Some(0) {
+        return Err(usage("--burst-samples must be at least 1"));
+    }
+    if a.burst_period.is_some_and(|p| !(p.is_finite() && p > 0.0)) {
+        return Err(usage("--burst-period must be a positive number of seconds"));
+    }
     let mut opened = match &a.file {
         Some(path) => open_file(a, path)?,
         None => open_sim(a)?,
@@ -354,12 +368,43 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
     let mut samples: u64 = 0;
     let mut last_progress = Instant::now();
     let mut interrupted = false;
+    let speed_flag = header.flags;
+    // The burst being sent: its number and the samples of it sent so far.
+    let (mut burst, mut in_burst) = (0u64, 0u64);
+    let period = a.burst_period.unwrap_or(0.0);
     while a.frames.is_none_or(|max| header.seq < max) {
-        let k = opened.source.next_frame(n, &mut frame);
+        let want = match a.burst_samples {
+            Some(b) => n.min((u64::from(b) - in_burst) as usize),
+            None => n,
+        };
+        let k = opened.source.next_frame(want, &mut frame);
         if k == 0 {
             break;
         }
+        if let Some(b) = a.burst_samples {
+            let start = in_burst == 0;
+            in_burst += k as u64;
+            let end = in_burst >= u64::from(b);
+            header.flags = FrameHeader::burst_flags(speed_flag, start, end, burst as u32);
+            if start && a.rate == Pace::Realtime {
+                let due = Duration::from_secs_f64(burst as f64 * period);
+                if let Some(wait) = due.checked_sub(t0.elapsed())
+                    && !publisher.sleep(wait)
+                {
+                    interrupted = true;
+                    break;
+                }
+            }
+            header.timestamp_ns = unix0
+                + (burst as f64 * period * 1e9) as u64
+                + ((in_burst - k as u64) as f64 * 1e9 / rate) as u64;
+            if end {
+                burst += 1;
+                in_burst = 0;
+            }
+        }
         match a.rate {
+            Pace::Realtime if a.burst_samples.is_some() => {}
             Pace::Realtime => {
                 let due = Duration::from_secs_f64((samples + k as u64) as f64 / rate);
                 if let Some(wait) = due.checked_sub(t0.elapsed())
@@ -378,7 +423,9 @@ pub fn run(a: &PublishArgs) -> Result<ExitCode> {
         }
         header.samples_per_channel = k as u32;
         header.first_sample_index = samples;
-        header.timestamp_ns = unix0 + (samples as f64 * 1e9 / rate) as u64;
+        if a.burst_samples.is_none() {
+            header.timestamp_ns = unix0 + (samples as f64 * 1e9 / rate) as u64;
+        }
         publisher.send(&header, &frame)?;
         header.seq += 1;
         samples += k as u64;

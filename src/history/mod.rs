@@ -242,6 +242,7 @@ impl Snapshot {
     /// The snapshot of a window: `samples` (m/s², the window as analysed, or the newest
     /// window of the channel's ring), its report and envelope spectrum. The raw spectrum
     /// is formed here with `fft` (about a millisecond for 65,536 samples).
+    #[allow(clippy::too_many_arguments)] // each is one plain fact of the window
     pub fn of_window(
         report: &ChannelReport,
         envelope: Option<&SpectrumView>,
@@ -312,6 +313,8 @@ enum Msg {
     Flush(std::sync::mpsc::SyncSender<()>),
     /// Commit and end, whoever still holds a writer.
     Stop,
+    /// Commit, run a retention pass and reply.
+    Retain(std::sync::mpsc::SyncSender<()>),
 }
 
 /// Counters of the history, read by the metrics.
@@ -506,6 +509,17 @@ impl History {
         rrx.recv_timeout(timeout).is_ok()
     }
 
+    /// Commits everything queued so far, runs a retention pass and waits for both (at most
+    /// `timeout`).
+    pub fn retain_now(&self, timeout: Duration) -> bool {
+        let Some(tx) = &self.tx else { return false };
+        let (rtx, rrx) = std::sync::mpsc::sync_channel(1);
+        if tx.send(Msg::Retain(rtx)).is_err() {
+            return false;
+        }
+        rrx.recv_timeout(timeout).is_ok()
+    }
+
     /// Commits what is queued and stops the writer thread (rows queued later by writers
     /// still held elsewhere are dropped and counted).
     pub fn close(mut self) {
@@ -579,6 +593,11 @@ impl HistoryWriter {
         }
     }
 
+    /// Queues a trend row as it is (a replay or a tool that has its own indicators).
+    pub fn row(&self, row: TrendRow) {
+        self.send(Msg::Trend(row));
+    }
+
     /// Queues a snapshot.
     pub fn snapshot(&self, snapshot: Snapshot) {
         self.send(Msg::Snapshot(Box::new(snapshot)));
@@ -610,6 +629,7 @@ fn writer_loop(
 ) {
     let mut batch = store::Batch::default();
     let mut waiters: Vec<SyncSender<()>> = Vec::new();
+    let mut retain_waiters: Vec<SyncSender<()>> = Vec::new();
     let mut next_commit = Instant::now() + COMMIT_EVERY;
     let mut next_retention = Instant::now() + options.retention_every.min(Duration::from_secs(5));
     let mut open = true;
@@ -625,6 +645,11 @@ fn writer_loop(
                     next_commit = Instant::now();
                 }
                 Msg::Stop => open = false,
+                Msg::Retain(w) => {
+                    retain_waiters.push(w);
+                    next_commit = Instant::now();
+                    next_retention = Instant::now();
+                }
             },
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => open = false,
@@ -678,6 +703,9 @@ fn writer_loop(
                 }
             }
             next_retention = Instant::now() + options.retention_every;
+            for w in retain_waiters.drain(..) {
+                let _ = w.try_send(());
+            }
         }
     }
 }

@@ -414,11 +414,6 @@ impl WriteDb {
         result.map_err(sq(&path))
     }
 
-    /// Live bytes of the file: its pages less the free ones.
-    pub fn live_bytes(&self) -> Result<u64, HistoryError> {
-        live_bytes(&self.conn).map_err(sq(&self.path))
-    }
-
     /// One retention pass: folds trend rows older than the full-resolution span into
     /// buckets, deletes what is past its age, then the oldest data while the file is over
     /// its size, and gives the freed pages back.

@@ -7,9 +7,9 @@
 //!
 //! A sensor that sends a short record every few seconds or minutes (a burst) instead of a
 //! continuous stream marks its frames with two more `flags` bits and a burst id, all in
-//! bits that version 1 leaves unused, so that a continuous publisher's frames (flags 0 or
-//! 1) mean what they always meant and a reader that ignores the new bits still reads
-//! every sample:
+//! bits that version 1 leaves unused, so that the frames of a continuous publisher, whose
+//! flags are 0 or 1, mean what they always meant, and a reader that ignores the new bits
+//! still reads every sample:
 //!
 //! - bit 1, [`FLAG_BURST_START`]: this frame opens a burst (its first sample is the
 //!   burst's first);

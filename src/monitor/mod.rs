@@ -70,11 +70,16 @@ pub enum Skip {
     NoSpeed,
     /// No sample rate known yet.
     NoRate,
+    /// A burst shorter than [`MIN_BURST`] samples.
+    ShortBurst,
 }
+
+/// The shortest burst analysed, samples.
+pub const MIN_BURST: usize = 256;
 
 impl Skip {
     /// Every reason, in metric-label order.
-    pub const ALL: [Skip; 3] = [Skip::Busy, Skip::NoSpeed, Skip::NoRate];
+    pub const ALL: [Skip; 4] = [Skip::Busy, Skip::NoSpeed, Skip::NoRate, Skip::ShortBurst];
 
     /// The metric label.
     pub fn name(self) -> &'static str {
@@ -82,6 +87,7 @@ impl Skip {
             Skip::Busy => "busy",
             Skip::NoSpeed => "no_speed",
             Skip::NoRate => "no_rate",
+            Skip::ShortBurst => "short_burst",
         }
     }
 }
@@ -124,6 +130,12 @@ pub struct Channel {
     kurtogram_phase: u32,
     /// Kurtogram refreshes put off because the window was late (see [`LATE_NS`]).
     pub kurtogram_deferred: AtomicU64,
+    /// The channel's stream is a burst stream: each burst is one block.
+    pub burst: bool,
+    /// Bursts of the stream this channel has taken (or skipped).
+    bursts_seen: AtomicU64,
+    /// Longest block of a burst, samples.
+    max_burst: usize,
 }
 
 impl Channel {
@@ -187,6 +199,8 @@ struct Job {
     channel: usize,
     /// When the frame that made the window due arrived ([`monotonic_ns`]).
     arrived_ns: u64,
+    /// A burst's block: the stream index just past it and its length.
+    burst: Option<(u64, usize)>,
 }
 
 #[derive(Debug, Default)]
@@ -371,6 +385,13 @@ impl Monitor {
                 work: Mutex::new((None, 0)),
                 kurtogram_phase: channels.len() as u32,
                 kurtogram_deferred: AtomicU64::new(0),
+                burst: cfg
+                    .stream(&c.stream)
+                    .is_some_and(|s| s.mode == crate::config::StreamMode::Burst),
+                bursts_seen: AtomicU64::new(0),
+                max_burst: cfg
+                    .stream(&c.stream)
+                    .map_or(window, |s| s.max_burst_samples as usize),
             }));
         }
         let channels = Arc::new(channels);
@@ -400,6 +421,7 @@ impl Monitor {
                 sink: sink.clone(),
                 analyzer: Analyzer::new(settings.clone()),
                 buf: vec![0.0; window],
+                burst_buf: Vec::new(),
                 library: library.clone(),
                 kurtogram_every: cfg.analysis.kurtogram_every.max(1),
             };
@@ -551,6 +573,28 @@ fn schedule(
             let written = s.stats.samples_per_channel.load(Ordering::Relaxed);
             for &ci in &by_stream[si] {
                 let c = &channels[ci];
+                if c.burst {
+                    // A completed burst is due; one not yet taken when the next completes
+                    // is skipped (the newest is analysed).
+                    let done = s.stats.bursts.load(Ordering::Acquire);
+                    let seen = c.bursts_seen.load(Ordering::Relaxed);
+                    if done <= seen || c.pending.load(Ordering::Acquire) {
+                        continue;
+                    }
+                    let end = s.stats.burst_end.load(Ordering::Relaxed);
+                    let len = s.stats.burst_len.load(Ordering::Relaxed) as usize;
+                    c.bursts_seen.store(done, Ordering::Relaxed);
+                    for _ in seen + 1..done {
+                        c.skip(Skip::Busy);
+                    }
+                    c.pending.store(true, Ordering::Release);
+                    new_jobs.push(Job {
+                        channel: ci,
+                        arrived_ns,
+                        burst: Some((end, len.min(c.max_burst))),
+                    });
+                    continue;
+                }
                 let due = c.next_due.load(Ordering::Relaxed);
                 // A busy channel keeps its window due: the newest one is cut as soon as
                 // the previous is done, so the last samples of a stream are never left out.
@@ -567,6 +611,7 @@ fn schedule(
                 new_jobs.push(Job {
                     channel: ci,
                     arrived_ns,
+                    burst: None,
                 });
             }
         }
@@ -588,6 +633,8 @@ struct Worker {
     sink: Arc<dyn ReportSink>,
     analyzer: Analyzer,
     buf: Vec<f32>,
+    /// The block of a burst (its length varies).
+    burst_buf: Vec<f32>,
     /// The signature library, or why there is none.
     library: LibrarySlot,
     kurtogram_every: u32,
@@ -621,11 +668,34 @@ impl Worker {
     }
 
     fn window(&mut self, c: &Channel, job: Job) {
-        let s = &self.streams[c.stream_index];
         let t0 = Instant::now();
-        let Some(first) = s.ingest.copy_latest(c.index, &mut self.buf) else {
+        let s = &self.streams[c.stream_index];
+        let Some((end, len)) = job.burst else {
+            let Some(first) = s.ingest.copy_latest(c.index, &mut self.buf) else {
+                return;
+            };
+            let mut buf = std::mem::take(&mut self.buf);
+            self.analyse(c, job, &mut buf, first, t0);
+            self.buf = buf;
             return;
         };
+        if len < MIN_BURST {
+            return c.skip(Skip::ShortBurst);
+        }
+        let mut buf = std::mem::take(&mut self.burst_buf);
+        buf.resize(len, 0.0);
+        match s.ingest.copy_ending_at(c.index, end, &mut buf) {
+            Some(first) => self.analyse(c, job, &mut buf, first, t0),
+            // Overwritten before its turn came: the pool is far behind.
+            None => c.skip(Skip::Busy),
+        }
+        self.burst_buf = buf;
+    }
+
+    /// Analyses `block` (the window or the burst) whose first sample is stream index
+    /// `first`, and publishes the report.
+    fn analyse(&mut self, c: &Channel, job: Job, block: &mut [f32], first: u64, t0: Instant) {
+        let s = &self.streams[c.stream_index];
         let Some(fs) = s.stats.snapshot_rate() else {
             return c.skip(Skip::NoRate);
         };
@@ -662,7 +732,7 @@ impl Worker {
         // it as its transform buffer rather than copy it.
         let r = self
             .analyzer
-            .analyze_consuming(&mut self.buf, fs, speed, &c.bearing, reuse);
+            .analyze_consuming(block, fs, speed, &c.bearing, reuse);
         if reused {
             work.1 += 1;
         } else {
@@ -703,7 +773,7 @@ impl Worker {
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |d| d.as_millis() as u64),
             first_sample_index: first,
-            window_samples: self.buf.len(),
+            window_samples: block.len(),
             sample_rate_hz: fs,
             shaft_hz: r.shaft_hz,
             shaft_rpm: r.shaft_hz * 60.0,

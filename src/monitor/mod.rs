@@ -70,11 +70,16 @@ pub enum Skip {
     NoSpeed,
     /// No sample rate known yet.
     NoRate,
+    /// A burst shorter than [`MIN_BURST`] samples.
+    ShortBurst,
 }
+
+/// The shortest burst analysed, samples.
+pub const MIN_BURST: usize = 256;
 
 impl Skip {
     /// Every reason, in metric-label order.
-    pub const ALL: [Skip; 3] = [Skip::Busy, Skip::NoSpeed, Skip::NoRate];
+    pub const ALL: [Skip; 4] = [Skip::Busy, Skip::NoSpeed, Skip::NoRate, Skip::ShortBurst];
 
     /// The metric label.
     pub fn name(self) -> &'static str {
@@ -82,6 +87,7 @@ impl Skip {
             Skip::Busy => "busy",
             Skip::NoSpeed => "no_speed",
             Skip::NoRate => "no_rate",
+            Skip::ShortBurst => "short_burst",
         }
     }
 }
@@ -128,6 +134,12 @@ pub struct Channel {
     kurtogram_phase: u32,
     /// Kurtogram refreshes put off because the window was late (see [`LATE_NS`]).
     pub kurtogram_deferred: AtomicU64,
+    /// The channel's stream is a burst stream: each burst is one block.
+    pub burst: bool,
+    /// Bursts of the stream this channel has taken (or skipped).
+    bursts_seen: AtomicU64,
+    /// Longest block of a burst, samples.
+    max_burst: usize,
 }
 
 impl Channel {
@@ -167,6 +179,13 @@ pub struct StreamHandle {
 }
 
 impl StreamHandle {
+    /// Copies the `out.len()` samples (m/s²) of `channel` that end just before stream index
+    /// `end`; `None` when the ring no longer holds them all.
+    pub fn copy_ending_at(&self, channel: usize, end: u64, out: &mut [f32]) -> Option<u64> {
+        let rings = self.rings.lock().unwrap_or_else(|p| p.into_inner());
+        rings.get(channel)?.copy_ending_at(end, out)
+    }
+
     /// Copies the newest `out.len()` samples of `channel` (m/s²) into `out`; returns the
     /// stream sample index of `out[0]`, or `None` while the ring holds fewer (see
     /// [`ChannelRing::copy_latest`]).
@@ -195,6 +214,8 @@ struct Job {
     channel: usize,
     /// When the frame that made the window due arrived ([`monotonic_ns`]).
     arrived_ns: u64,
+    /// A burst's block: the stream index just past it and its length.
+    burst: Option<(u64, usize)>,
 }
 
 #[derive(Debug, Default)]
@@ -531,6 +552,13 @@ pub fn channels_of(
             work: Mutex::new((None, 0)),
             kurtogram_phase: channels.len() as u32,
             kurtogram_deferred: AtomicU64::new(0),
+            burst: cfg
+                .stream(&c.stream)
+                .is_some_and(|st| st.mode == crate::config::StreamMode::Burst),
+            bursts_seen: AtomicU64::new(0),
+            max_burst: cfg
+                .stream(&c.stream)
+                .map_or(window, |st| st.max_burst_samples as usize),
         }));
     }
     Ok(channels)
@@ -598,6 +626,7 @@ impl Monitor {
                 sink: sink.clone(),
                 analysis: WindowAnalysis::new(cfg, library.clone()),
                 buf: vec![0.0; window],
+                burst_buf: Vec::new(),
             };
             workers.push(
                 std::thread::Builder::new()
@@ -739,6 +768,28 @@ fn schedule(
             let written = s.stats.samples_per_channel.load(Ordering::Relaxed);
             for &ci in &by_stream[si] {
                 let c = &channels[ci];
+                if c.burst {
+                    // A completed burst is due; one not yet taken when the next completes
+                    // is skipped (the newest is analysed).
+                    let done = s.stats.bursts.load(Ordering::Acquire);
+                    let seen = c.bursts_seen.load(Ordering::Relaxed);
+                    if done <= seen || c.pending.load(Ordering::Acquire) {
+                        continue;
+                    }
+                    let end = s.stats.burst_end.load(Ordering::Relaxed);
+                    let len = s.stats.burst_len.load(Ordering::Relaxed) as usize;
+                    c.bursts_seen.store(done, Ordering::Relaxed);
+                    for _ in seen + 1..done {
+                        c.skip(Skip::Busy);
+                    }
+                    c.pending.store(true, Ordering::Release);
+                    new_jobs.push(Job {
+                        channel: ci,
+                        arrived_ns,
+                        burst: Some((end, len.min(c.max_burst))),
+                    });
+                    continue;
+                }
                 let due = c.next_due.load(Ordering::Relaxed);
                 // A busy channel keeps its window due: the newest one is cut as soon as
                 // the previous is done, so the last samples of a stream are never left out.
@@ -755,6 +806,7 @@ fn schedule(
                 new_jobs.push(Job {
                     channel: ci,
                     arrived_ns,
+                    burst: None,
                 });
             }
         }
@@ -776,6 +828,8 @@ struct Worker {
     sink: Arc<dyn ReportSink>,
     analysis: WindowAnalysis,
     buf: Vec<f32>,
+    /// The block of a burst (its length varies).
+    burst_buf: Vec<f32>,
 }
 
 impl Worker {
@@ -807,14 +861,37 @@ impl Worker {
 
     fn window(&mut self, c: &Channel, job: Job) {
         let s = &self.streams[c.stream_index];
-        let Some(first) = s.copy_latest(c.index, &mut self.buf) else {
+        let Some((end, len)) = job.burst else {
+            let Some(first) = s.copy_latest(c.index, &mut self.buf) else {
+                return;
+            };
+            if let Some(latest) =
+                analyse_window(&mut self.analysis, s, c, &mut self.buf, first, job.arrived_ns)
+            {
+                self.sink.report(c, &latest);
+            }
             return;
         };
-        if let Some(latest) = analyse_window(&mut self.analysis, s, c, &mut self.buf, first, job.arrived_ns) {
-            self.sink.report(c, &latest);
+        if len < MIN_BURST {
+            return c.skip(Skip::ShortBurst);
         }
+        let mut buf = std::mem::take(&mut self.burst_buf);
+        buf.resize(len, 0.0);
+        match s.copy_ending_at(c.index, end, &mut buf) {
+            Some(first) => {
+                if let Some(latest) =
+                    analyse_window(&mut self.analysis, s, c, &mut buf, first, job.arrived_ns)
+                {
+                    self.sink.report(c, &latest);
+                }
+            }
+            // Overwritten before its turn came: the pool is far behind.
+            None => c.skip(Skip::Busy),
+        }
+        self.burst_buf = buf;
     }
 }
+
 /// One block of a channel, as the analysis takes it: the samples come separately.
 #[derive(Debug, Clone, Copy)]
 pub struct Block {

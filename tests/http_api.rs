@@ -106,6 +106,11 @@ fn api_with(tokens: Vec<(String, String, Vec<String>)>, tweak: impl FnOnce(&mut 
             sinks: vec![],
             alertmanager_lease: None,
             wake: Arc::new(tokio::sync::Notify::new()),
+            retention: rotorwatch::alarms::store::Retention {
+                max_age: std::time::Duration::from_secs(86_400),
+                transitions: 1_000_000,
+                notifications: 1_000_000,
+            },
         },
         Arc::new(|_, _| {}),
     )

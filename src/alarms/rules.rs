@@ -1319,7 +1319,10 @@ impl Rule {
                     ..line(indicator, "baseline", Some(l.alert), Some(l.danger))
                 })
             }
-            RuleKind::Verdict { .. } | RuleKind::Sensor => None,
+            RuleKind::Verdict { .. }
+            | RuleKind::Sensor
+            | RuleKind::Early { .. }
+            | RuleKind::Trend { .. } => None,
         }
     }
 

@@ -537,6 +537,8 @@ pub fn channels_of(
         channels.push(Arc::new(Channel {
             id: c.id.clone(),
             machine: c.machine.clone(),
+            place: [c.site.clone(), c.point.clone(), c.direction.clone()],
+            unit: c.unit,
             bearing_name: c.bearing.clone(),
             stream: c.stream.clone(),
             stream_index,

@@ -416,7 +416,10 @@ fn retention_folds_and_deletes_old_history_while_the_daemon_runs() {
                 let t = get_json(
                     daemon.port,
                     &format!(
-                        "/api/v1/channels/a/trend?since=0&until={}&points=1000",
+                        // A minute back in 1000 buckets of 60 ms: the first bucket with
+                        // data starts within 60 ms of the oldest row that is left.
+                        "/api/v1/channels/a/trend?since={}&until={}&points=1000",
+                        newest - 60_000,
                         newest + 1
                     ),
                 )

@@ -587,7 +587,10 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
     // A click on a peak places a harmonic set.
     let set = b.eval(
         s,
-        r#"(() => { const u = rotorwatch.charts.env.u; u.setCursor({ left: u.valToPos(rotorwatch.charts.env.s.shaft_hz * 1, "x"), top: 40 });
+        r#"(() => { const u = rotorwatch.charts.env.u; u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
+            const [lo, hi] = [u.scales.x.min, u.scales.x.max]; let best = -1;
+            u.data[0].forEach((f, i) => { if (f > lo && f < hi && (best < 0 || u.data[1][i] > u.data[1][best])) best = i; });
+            u.setCursor({ left: u.valToPos(u.data[0][best], "x"), top: 40 });
             u.over.dispatchEvent(new MouseEvent("click", { bubbles: true }));
             return document.getElementById('set-info').textContent; })()"#,
     );

@@ -1281,7 +1281,10 @@ async fn baseline_reset(
 }
 
 /// Each configured sink's state: paused or delivering, and its pending rows.
-fn sink_states(sinks: &[String], st: &Store) -> Result<Vec<Value>, crate::alarms::store::StoreError> {
+fn sink_states(
+    sinks: &[String],
+    st: &Store,
+) -> Result<Vec<Value>, crate::alarms::store::StoreError> {
     let mut out = Vec::with_capacity(sinks.len());
     for name in sinks {
         let state = st.sink(name)?;

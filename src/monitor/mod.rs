@@ -750,7 +750,6 @@ impl Drop for Monitor {
     }
 }
 
-
 fn schedule(
     channels: &[Arc<Channel>],
     streams: &[StreamHandle],
@@ -867,9 +866,14 @@ impl Worker {
             let Some(first) = s.copy_latest(c.index, &mut self.buf) else {
                 return;
             };
-            if let Some(latest) =
-                analyse_window(&mut self.analysis, s, c, &mut self.buf, first, job.arrived_ns)
-            {
+            if let Some(latest) = analyse_window(
+                &mut self.analysis,
+                s,
+                c,
+                &mut self.buf,
+                first,
+                job.arrived_ns,
+            ) {
                 self.sink.report(c, &latest);
             }
             return;

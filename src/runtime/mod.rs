@@ -8,8 +8,8 @@
 //! thread is joined within the deadline, and the process exits 0.
 
 pub mod demo;
-pub mod signatures;
 pub mod replay;
+pub mod signatures;
 
 use crate::alarms::engine::{AlarmEngine, EngineSink, Outlets, labels};
 use crate::alarms::notify::{ALERTMANAGER, AlertmanagerSink, Notifier, WebhookSink, secret_key};
@@ -391,12 +391,10 @@ pub fn run(
             let _ = stop_tx.send(true);
         }
     };
-    let history_api = history
-        .as_ref()
-        .map(|h| crate::http::history::HistoryApi {
-            path: h.path().to_path_buf(),
-            channels: Arc::new(cfg.channels.iter().map(|c| c.id.clone()).collect()),
-        });
+    let history_api = history.as_ref().map(|h| crate::http::history::HistoryApi {
+        path: h.path().to_path_buf(),
+        channels: Arc::new(cfg.channels.iter().map(|c| c.id.clone()).collect()),
+    });
     let served: Result<()> = rt.block_on(async {
         let listener = listener
             .set_nonblocking(true)

@@ -39,14 +39,14 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Where the alarm database, the history and the effective configuration go
-    /// (default ./replay-<run name>); replaced if it holds an earlier replay.
+    /// (default `./replay-<run name>`); replaced if it holds an earlier replay.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Seconds between records of a list of files (and the nominal spacing of a FEMTO
     /// run, 10 s by default, used to date a record whose own time is wrong).
     #[arg(long, value_name = "S")]
     pub period: Option<f64>,
-    /// The first record's time (YYYY-MM-DD[THH:MM:SS], UTC) of a list of files, or the
+    /// The first record's time (`YYYY-MM-DD[THH:MM:SS]`, UTC) of a list of files, or the
     /// date of a FEMTO run that no manifest dates.
     #[arg(long, value_name = "TIME")]
     pub start: Option<String>,

@@ -9,7 +9,7 @@
 //! short lock) and to the [`ReportSink`]s (metrics, alarms).
 //!
 //! The raw spectrum is not formed per window: nobody reads a thousand channels' spectra
-//! every hop, so [`Monitor::raw_spectrum`] forms it when asked, from the newest window in
+//! every hop, so [`ReadModel::raw_spectrum`] forms it when asked, from the newest window in
 //! the channel's ring.
 
 pub mod report;

@@ -292,7 +292,7 @@ fn pending(port: u16) -> usize {
 }
 
 fn committed(port: u16) -> usize {
-    get_json(port, "/api/v1/alarms/history?limit=10000")["transitions"]
+    get_json(port, "/api/v1/alarms/history?limit=1000")["transitions"]
         .as_array()
         .unwrap()
         .len()

@@ -29,11 +29,17 @@ fn bearings_of(cfg: &ServeConfig) -> Vec<String> {
     out
 }
 
-/// What a report says of the match while the library is being built.
-fn building(path: &Path, done: usize, total: usize) -> String {
+/// What a report says of the match while the library is being built. Reports are read
+/// by anyone who reaches the API, so the path is named relative to `<data_dir>`.
+fn building(path: &Path, data_dir: &Path, done: usize, total: usize) -> String {
+    let shown = match path.strip_prefix(data_dir) {
+        Ok(rest) if !data_dir.as_os_str().is_empty() => format!("<data_dir>/{}", rest.display()),
+        _ => path
+            .file_name()
+            .map_or_else(|| "file".to_string(), |f| f.to_string_lossy().into_owned()),
+    };
     format!(
-        "the signature library {} is being built ({done} of {total} entries); the match starts when it is done",
-        path.display()
+        "the signature library {shown} is being built ({done} of {total} entries); the match starts when it is done"
     )
 }
 
@@ -114,7 +120,7 @@ pub fn ensure(
     let waiting = current.is_err();
     drop(current);
     if waiting {
-        slot.replace(Err(building(&path, 0, 0)));
+        slot.replace(Err(building(&path, &cfg.data_dir, 0, 0)));
     }
     let cfg = cfg.clone();
     let slot = slot.clone();
@@ -156,7 +162,7 @@ pub fn ensure(
                 metrics.on_signature_build(p.total - p.done, simulated - counted);
                 counted = simulated;
                 if waiting {
-                    slot.replace(Err(building(&path, p.done, p.total)));
+                    slot.replace(Err(building(&path, &cfg.data_dir, p.done, p.total)));
                 }
                 if logged.elapsed() >= LOG_EVERY && p.done < p.total {
                     logged = Instant::now();

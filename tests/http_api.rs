@@ -361,6 +361,48 @@ async fn every_route_answers_without_shared_memory() {
     );
     hit("/api/v1/notifications");
 
+    // No sink is configured here: a resume names an unknown one.
+    let (s, body) = api
+        .call(
+            "POST",
+            "/api/v1/notifications/hook/resume",
+            &[("Authorization", &bearer)],
+            vec![],
+        )
+        .await;
+    assert_eq!(s, StatusCode::NOT_FOUND, "{body}");
+    hit("/api/v1/notifications/{sink}/resume");
+
+    let (s, v) = api.get("/api/v1/channels/a/waveform?points=512").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    hit("/api/v1/channels/{id}/waveform");
+
+    let (s, v) = api.get("/api/v1/routes").await;
+    assert_eq!(s, StatusCode::OK);
+    let listed: BTreeSet<String> = v["routes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_str().unwrap().to_string())
+        .collect();
+    let declared: BTreeSet<String> = rotorwatch::http::ROUTES
+        .iter()
+        .map(|(_, p)| p.to_string())
+        .collect();
+    assert_eq!(listed, declared, "GET /api/v1/routes lists what is served");
+    hit("/api/v1/routes");
+
+    for asset in [
+        "/vendor/uPlot.iife.min.js",
+        "/vendor/uPlot.min.css",
+        "/vendor/uPlot.LICENSE",
+    ] {
+        let (s, text) = api.call("GET", asset, &[], vec![]).await;
+        assert_eq!(s, StatusCode::OK, "{asset}");
+        assert!(text.len() > 500, "{asset}: {} bytes", text.len());
+        hit(asset);
+    }
+
     let (s, text) = api.call("GET", "/metrics", &[], vec![]).await;
     assert_eq!(s, StatusCode::OK);
     assert!(
@@ -375,8 +417,19 @@ async fn every_route_answers_without_shared_memory() {
     assert!(!text.contains(r#"route="/api/v1/channels/a""#));
     hit("/metrics");
 
-    // Every documented path was exercised.
-    let documented: BTreeSet<String> = doc["paths"].as_object().unwrap().keys().cloned().collect();
+    // Every documented path was exercised, but the history's: its routes are merged in
+    // only where a history database is open (tests/history.rs covers them).
+    let documented: BTreeSet<String> = doc["paths"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .filter(|p| {
+            !rotorwatch::http::history::ROUTES
+                .iter()
+                .any(|(_, h)| h == p)
+        })
+        .cloned()
+        .collect();
     assert_eq!(
         documented, seen,
         "the routes of openapi.json and of this test"

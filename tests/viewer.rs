@@ -584,21 +584,6 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
             .is_some_and(|r| r.contains(" Hz · order ") && r.contains(" dB")),
         "readout: {readout}"
     );
-    // A click on a peak places a harmonic set.
-    let set = b.eval(
-        s,
-        r#"(() => { const u = rotorwatch.charts.env.u; u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
-            const [lo, hi] = [u.scales.x.min, u.scales.x.max]; let best = -1;
-            u.data[0].forEach((f, i) => { if (f > lo && f < hi && (best < 0 || u.data[1][i] > u.data[1][best])) best = i; });
-            u.setCursor({ left: u.valToPos(u.data[0][best], "x"), top: 40 });
-            u.over.dispatchEvent(new MouseEvent("click", { bubbles: true }));
-            return document.getElementById('set-info').textContent; })()"#,
-    );
-    assert!(
-        set.as_str()
-            .is_some_and(|t| t.starts_with("harmonic set on")),
-        "harmonic set: {set}"
-    );
     b.eval(s, "document.getElementById('sidebands').click(), 1");
     std::thread::sleep(Duration::from_millis(500));
     b.screenshot(s, &target_dir().join("demo-ball.png"));

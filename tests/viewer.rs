@@ -606,7 +606,10 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
     eprintln!("zoom: {whole} points in 50-150 Hz over the whole band, {zoomed} zoomed ({range})");
     b.screenshot(s, &target_dir().join("demo-ball-zoomed.png"));
 
-    // Live: the page refreshes and stays drawn.
+    // Back to the defect lines (the zoom above left FTF out of view), then live: the page
+    // refreshes and stays drawn with every family's cursor.
+    b.eval(s, "document.getElementById('raw-lines').click(), 1");
+    std::thread::sleep(Duration::from_millis(1500));
     let first = b.eval(s, "document.getElementById('status').textContent");
     wait_for("a live refresh", Duration::from_secs(10), || {
         let now = b.eval(s, "document.getElementById('status').textContent");

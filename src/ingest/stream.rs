@@ -1,5 +1,5 @@
 //! The ingest thread of one stream: it sleeps in an iceoryx2 WaitSet on the stream's
-//! `ready` event (with a tick for the stale check and the stop signal), validates every
+//! `ready` event (with a tick for the stale check and the shutdown signal), validates every
 //! frame, follows the sequence numbers (gaps, publisher restarts), de-interleaves the good
 //! frames into per-channel ring buffers, and counts everything in plain atomics that the
 //! caller reads ([`IngestStats`]). No metrics crate here: the caller exports what it reads.
@@ -202,7 +202,7 @@ pub struct Ingest {
     thread: Option<JoinHandle<Result<(), IngestError>>>,
 }
 
-/// Frames handled per wake-up before the stop flag and staleness are looked at again.
+/// Frames handled per wake-up before the shutdown flag and staleness are looked at again.
 const DRAIN_BATCH: usize = 1024;
 
 impl Ingest {

@@ -8,7 +8,7 @@ use std::f64::consts::PI;
 /// Stop-band attenuation of the anti-alias filter, dB.
 pub const ANTI_ALIAS_ATTENUATION_DB: f64 = 80.0;
 /// Pass band of the resampled signal as a fraction of the output rate (flat to 0.4·fs, with
-/// the stop band from the output Nyquist frequency 0.5·fs).
+/// the rejection band from the output Nyquist frequency 0.5·fs).
 pub const PASS_BAND_FRACTION: f64 = 0.4;
 
 const TABLE_RES: usize = 512;

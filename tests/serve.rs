@@ -192,7 +192,7 @@ speed = {{ source = "fixed", rpm = {rpm} }}
             "--fs",
             "12000",
             "--rate",
-            "max",
+            "realtime",
             "--frame-samples",
             "1024",
             "--wait-for-subscriber",
@@ -211,7 +211,9 @@ speed = {{ source = "fixed", rpm = {rpm} }}
     let frames = published["frames"].as_f64().unwrap();
     let samples = published["samples_per_channel"].as_f64().unwrap();
     assert_eq!(published["dropped_deliveries"], 0);
-    // The last window ends at the last sample published.
+    // The last window ends at the last sample published. At real time the window of the
+    // last hop is cut before the record's tail arrives, so only the window the daemon cuts
+    // once the stream has gone quiet can end there.
     wait_until(
         "the window at the end of the record",
         Duration::from_secs(30),

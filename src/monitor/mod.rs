@@ -32,6 +32,12 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// How often the scheduler looks at the rings.
 pub const SCHEDULER_TICK: Duration = Duration::from_millis(2);
 
+/// How long a continuous stream must be quiet before the samples that arrived after its
+/// last window get a window of their own: a stream that stops between hops would
+/// otherwise leave its last samples unanalysed. Longer than any live frame cadence, so a
+/// running stream never gets an extra window.
+pub const TAIL_IDLE: Duration = Duration::from_secs(2);
+
 /// The report and envelope spectrum of a channel's latest window.
 #[derive(Debug)]
 pub struct Latest {
@@ -125,6 +131,8 @@ pub struct Channel {
     pub skipped: [AtomicU64; Skip::ALL.len()],
     /// Stream sample count at which the next window is due.
     next_due: AtomicU64,
+    /// Stream sample count at the end of the last window analysed (0 before the first).
+    analysed_end: AtomicU64,
     /// A window is queued or in work.
     pending: AtomicBool,
     /// The kurtogram kept between windows, and windows since it was computed.
@@ -550,6 +558,7 @@ pub fn channels_of(
             windows: AtomicU64::new(0),
             skipped: Default::default(),
             next_due: AtomicU64::new(window as u64 + phase),
+            analysed_end: AtomicU64::new(0),
             pending: AtomicBool::new(false),
             work: Mutex::new((None, 0)),
             kurtogram_phase: channels.len() as u32,
@@ -792,9 +801,25 @@ fn schedule(
                     continue;
                 }
                 let due = c.next_due.load(Ordering::Relaxed);
+                if c.pending.load(Ordering::Acquire) {
+                    continue;
+                }
                 // A busy channel keeps its window due: the newest one is cut as soon as
-                // the previous is done, so the last samples of a stream are never left out.
-                if written < due || c.pending.load(Ordering::Acquire) {
+                // the previous is done; a stream that went quiet between hops gets one
+                // more window ending at its last sample.
+                if written < due {
+                    let end = c.analysed_end.load(Ordering::Relaxed);
+                    let quiet_ns = monotonic_ns().saturating_sub(arrived_ns);
+                    if end == 0 || written <= end || quiet_ns < TAIL_IDLE.as_nanos() as u64 {
+                        continue;
+                    }
+                    c.pending.store(true, Ordering::Release);
+                    // Due now, not when its last frame came: its latency is its own.
+                    new_jobs.push(Job {
+                        channel: ci,
+                        arrived_ns: monotonic_ns(),
+                        burst: None,
+                    });
                     continue;
                 }
                 // Every hop that passed is one window; all but the newest are skipped.
@@ -866,6 +891,8 @@ impl Worker {
             let Some(first) = s.copy_latest(c.index, &mut self.buf) else {
                 return;
             };
+            c.analysed_end
+                .store(first + self.buf.len() as u64, Ordering::Relaxed);
             if let Some(latest) = analyse_window(
                 &mut self.analysis,
                 s,

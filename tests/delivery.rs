@@ -174,6 +174,7 @@ struct Hit {
     at: Instant,
     id: String,
     status: u16,
+    body: String,
 }
 
 /// The answer to an attempt: given the webhook id and how many earlier attempts of that
@@ -237,6 +238,7 @@ impl Hook {
                     at: Instant::now(),
                     id,
                     status,
+                    body: String::from_utf8_lossy(&body).into_owned(),
                 });
                 let mut conn = conn;
                 let _ = conn.write_all(
@@ -433,13 +435,36 @@ fn http_410_pauses_the_sink_visibly_and_a_resume_delivers_what_waited() {
     let dir = tempfile::tempdir().unwrap();
     let hook_port = free_port();
     let hook = Hook::start(hook_port, Box::new(|_, _| 410));
+    // Alertmanager's place: it takes everything, and hears of the paused sink.
+    let am_port = free_port();
+    let am = Hook::start(am_port, Box::new(|_, _| 200));
     let stream = unique("gone");
     let cfg = config(
         dir.path(),
         &stream,
         &format!("http://127.0.0.1:{hook_port}/hook"),
-        "",
+        &format!("[alarms.alertmanager]\nurl = \"http://127.0.0.1:{am_port}\"\nresend_s = 600\n"),
     );
+    // The sink-paused alerts Alertmanager received, as (endsAt - startsAt, sink), seconds.
+    let sink_alerts = || -> Vec<(f64, String)> {
+        am.hits()
+            .iter()
+            .filter_map(|h| serde_json::from_str::<Value>(&h.body).ok())
+            .flat_map(|v| v.as_array().cloned().unwrap_or_default())
+            .filter(|a| a["labels"]["alertname"] == "RotorwatchNotificationSinkPaused")
+            .map(|a| {
+                let t = |k: &str| {
+                    a[k].as_str()
+                        .and_then(|s| s.parse::<jiff::Timestamp>().ok())
+                        .map_or(f64::NAN, |t| t.as_millisecond() as f64 / 1e3)
+                };
+                (
+                    t("endsAt") - t("startsAt"),
+                    a["labels"]["sink"].as_str().unwrap_or("").to_string(),
+                )
+            })
+            .collect()
+    };
     let d = Daemon::start(&cfg, free_port());
     let mut p = publisher(&stream);
     let mut seq = 0;
@@ -462,6 +487,16 @@ fn http_410_pauses_the_sink_visibly_and_a_resume_delivers_what_waited() {
         d.log().contains("410 Gone: sink paused"),
         "warned: {}",
         d.log()
+    );
+    // An alert of its own, firing with a lease (four re-send intervals).
+    wait_until(
+        "Alertmanager told of the paused sink",
+        Duration::from_secs(10),
+        || {
+            sink_alerts()
+                .iter()
+                .any(|(lease, sink)| sink == "hook" && *lease > 600.0)
+        },
     );
     // Paused: nothing more is sent, later transitions queue, none is born dead.
     publish(&mut p, &mut seq, 36);
@@ -506,6 +541,16 @@ fn http_410_pauses_the_sink_visibly_and_a_resume_delivers_what_waited() {
     );
     let delivered: HashSet<String> = hook.delivered().into_iter().collect();
     assert_eq!(delivered.len(), waited);
+    // ... and resolved once resumed: it ends when it is sent, not a lease (2,400 s) later.
+    wait_until(
+        "Alertmanager told of the resume",
+        Duration::from_secs(10),
+        || {
+            sink_alerts()
+                .last()
+                .is_some_and(|(lasted, sink)| sink == "hook" && *lasted < 600.0)
+        },
+    );
     assert_eq!(
         metric(d.port, "rotorwatch_notification_sink_paused{sink=\"hook\"}"),
         Some(0.0)

@@ -17,7 +17,9 @@
 //!
 //! Alertmanager receives `POST /api/v2/alerts` for every transition (firing with a lease
 //! in `endsAt`, or resolved), and every active alarm again each `resend` interval, as
-//! Alertmanager expects of a client.
+//! Alertmanager expects of a client. A paused webhook sink is an alert of its own there
+//! (`RotorwatchNotificationSinkPaused`, sent as soon as the pause or the resume is seen),
+//! so that the alarms it no longer carries are missed by somebody who hears of it.
 
 use super::rules::Level;
 use super::store::{OutboxRow, Store};
@@ -254,6 +256,8 @@ pub struct Notifier {
     count: DeliveryCounter,
     last_resend_ms: i64,
     rule_kinds: HashMap<String, &'static str>,
+    /// The webhook sinks whose pause Alertmanager was last told of, with when they paused.
+    paused_told: HashMap<String, i64>,
 }
 
 impl std::fmt::Debug for Notifier {
@@ -307,6 +311,26 @@ pub fn am_alert(
     })
 }
 
+/// The Alertmanager alert of a paused webhook sink: firing until `ends_ms` (a lease, or
+/// now when it was resumed).
+pub fn sink_paused_alert(sink: &str, pending: i64, paused_ms: i64, ends_ms: i64) -> Value {
+    json!({
+        "labels": {
+            "alertname": "RotorwatchNotificationSinkPaused",
+            "sink": sink,
+            "severity": "critical",
+        },
+        "annotations": {
+            "summary": format!("notification sink {sink} is paused: its receiver answered 410 Gone"),
+            "description": format!(
+                "{pending} notification(s) wait for {sink}; resume with POST /api/v1/notifications/{sink}/resume or rotorwatch notifications resume {sink}"
+            ),
+        },
+        "startsAt": rfc3339(paused_ms),
+        "endsAt": rfc3339(ends_ms),
+    })
+}
+
 impl Notifier {
     /// A notifier over its own connection to the database.
     pub fn new(
@@ -325,6 +349,7 @@ impl Notifier {
             count,
             last_resend_ms: 0,
             rule_kinds: HashMap::new(),
+            paused_told: HashMap::new(),
         }
     }
 
@@ -380,7 +405,10 @@ impl Notifier {
         if let Some(am) = self.alertmanager.clone() {
             while self.deliver_am(&am).await {}
             let now = now_ms();
-            if now.saturating_sub(self.last_resend_ms) >= millis(am.resend) {
+            let paused = self.paused_webhooks();
+            if paused != self.paused_told
+                || now.saturating_sub(self.last_resend_ms) >= millis(am.resend)
+            {
                 self.resend_active(&am, now).await;
                 self.last_resend_ms = now;
             }
@@ -531,6 +559,22 @@ impl Notifier {
         self.settle(ALERTMANAGER, am.max_refusals, &row, res)
     }
 
+    /// The paused webhook sinks, with when each paused (ms since the epoch).
+    fn paused_webhooks(&self) -> HashMap<String, i64> {
+        let db = self.db();
+        self.webhooks
+            .iter()
+            .filter_map(|w| match db.sink(&w.name) {
+                Ok(Some(st)) => st.paused_ms.map(|ms| (w.name.clone(), ms)),
+                Ok(None) => None,
+                Err(e) => {
+                    warn!("outbox: {e}");
+                    None
+                }
+            })
+            .collect()
+    }
+
     async fn resend_active(&mut self, am: &AlertmanagerSink, now: i64) {
         let alarms = match self.db().alarms() {
             Ok(a) => a,
@@ -540,6 +584,23 @@ impl Notifier {
             }
         };
         let lease = millis(am.resend).saturating_mul(4);
+        let paused = self.paused_webhooks();
+        let mut sink_alerts: Vec<Value> = Vec::new();
+        for (sink, since) in &paused {
+            let pending = self.db().pending_of(sink).unwrap_or(0);
+            sink_alerts.push(sink_paused_alert(
+                sink,
+                pending,
+                *since,
+                now.saturating_add(lease),
+            ));
+        }
+        // A sink resumed since the last send: resolved now.
+        for (sink, since) in &self.paused_told {
+            if !paused.contains_key(sink) {
+                sink_alerts.push(sink_paused_alert(sink, 0, *since, now));
+            }
+        }
         let alerts: Vec<Value> = alarms
             .iter()
             .filter(|a| a.level != "ok")
@@ -559,7 +620,11 @@ impl Notifier {
                     now.saturating_add(lease),
                 )
             })
+            .chain(sink_alerts)
             .collect();
+        // Told or not, the next change or re-send says it again, and a lease that is not
+        // renewed ends by itself: no retry storm against an Alertmanager that is down.
+        self.paused_told = paused;
         if alerts.is_empty() {
             return;
         }

@@ -81,20 +81,34 @@ pub struct HistoryConfig {
     /// alarm transitions).
     #[serde(default = "default_snapshot_every_min")]
     pub snapshot_every_min: f64,
-    /// Every report's indicators are kept this long, hours (default 24).
+    /// Every report's indicators are kept this long, hours (default 2).
     #[serde(default = "default_full_resolution_h")]
     pub full_resolution_h: f64,
     /// Older trend rows are folded into min/mean/max over buckets this wide, s (default 60).
     #[serde(default = "default_aggregate_s")]
     pub aggregate_s: f64,
+    /// Buckets older than this are folded again into wider ones, days (default 2).
+    #[serde(default = "default_coarse_after_days")]
+    pub coarse_after_days: f64,
+    /// Width of those wider buckets, s (default 1800).
+    #[serde(default = "default_coarse_aggregate_s")]
+    pub coarse_aggregate_s: f64,
+    /// Every periodic snapshot is kept this long, hours (default 24); older ones are
+    /// thinned to one per `snapshot_sparse_every_h` (those of alarm transitions stay).
+    #[serde(default = "default_snapshot_dense_h")]
+    pub snapshot_dense_h: f64,
+    /// One periodic snapshot per this many hours is kept beyond `snapshot_dense_h`
+    /// (default 24).
+    #[serde(default = "default_snapshot_sparse_every_h")]
+    pub snapshot_sparse_every_h: f64,
     /// The downsampled trend is kept this long, days (default 90).
     #[serde(default = "default_retention_days")]
     pub trend_days: f64,
     /// Snapshots are kept this long, days (default 90).
     #[serde(default = "default_retention_days")]
     pub snapshot_days: f64,
-    /// Largest size of the file's live pages, MiB (default 10240); the oldest data goes
-    /// first beyond it.
+    /// Largest size of the file's live pages, MiB (default 9500, about 10 GB); the oldest
+    /// data goes first beyond it.
     #[serde(default = "default_history_max_mb")]
     pub max_mb: u64,
     /// Points of each snapshot spectrum, peak-held (default 1024).
@@ -118,16 +132,29 @@ fn default_snapshot_every_min() -> f64 {
     10.0
 }
 fn default_full_resolution_h() -> f64 {
-    24.0
+    2.0
 }
 fn default_aggregate_s() -> f64 {
     60.0
+}
+fn default_coarse_after_days() -> f64 {
+    2.0
+}
+fn default_coarse_aggregate_s() -> f64 {
+    1800.0
+}
+fn default_snapshot_dense_h() -> f64 {
+    24.0
+}
+fn default_snapshot_sparse_every_h() -> f64 {
+    24.0
 }
 fn default_retention_days() -> f64 {
     90.0
 }
 fn default_history_max_mb() -> u64 {
-    10_240
+    // 10 GB (decimal), the budget of 1000 channels over 90 days.
+    9_500
 }
 fn default_snapshot_points() -> usize {
     1024
@@ -147,6 +174,10 @@ impl Default for HistoryConfig {
             snapshot_every_min: default_snapshot_every_min(),
             full_resolution_h: default_full_resolution_h(),
             aggregate_s: default_aggregate_s(),
+            coarse_after_days: default_coarse_after_days(),
+            coarse_aggregate_s: default_coarse_aggregate_s(),
+            snapshot_dense_h: default_snapshot_dense_h(),
+            snapshot_sparse_every_h: default_snapshot_sparse_every_h(),
             trend_days: default_retention_days(),
             snapshot_days: default_retention_days(),
             max_mb: default_history_max_mb(),
@@ -193,6 +224,43 @@ impl HistoryConfig {
             bad(
                 "aggregate_s",
                 format!("{}; must be from 1 to 86400 s", self.aggregate_s),
+            );
+        }
+        if !(self.coarse_aggregate_s.is_finite()
+            && (self.aggregate_s..=86_400.0 * 7.0).contains(&self.coarse_aggregate_s))
+        {
+            bad(
+                "coarse_aggregate_s",
+                format!(
+                    "{}; must be from aggregate_s ({} s) to 604800 s",
+                    self.coarse_aggregate_s, self.aggregate_s
+                ),
+            );
+        }
+        if !(finite(self.coarse_after_days) && self.coarse_after_days <= 3660.0) {
+            bad(
+                "coarse_after_days",
+                format!("{}; must be from 0 to 3660 days", self.coarse_after_days),
+            );
+        }
+        if !(finite(self.snapshot_dense_h) && self.snapshot_dense_h <= 24.0 * 3660.0) {
+            bad(
+                "snapshot_dense_h",
+                format!(
+                    "{}; must be a number of hours from 0",
+                    self.snapshot_dense_h
+                ),
+            );
+        }
+        if !(self.snapshot_sparse_every_h.is_finite()
+            && (0.01..=24.0 * 366.0).contains(&self.snapshot_sparse_every_h))
+        {
+            bad(
+                "snapshot_sparse_every_h",
+                format!(
+                    "{}; must be from 0.01 to 8784 h",
+                    self.snapshot_sparse_every_h
+                ),
             );
         }
         for (k, v) in [

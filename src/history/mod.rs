@@ -14,9 +14,13 @@
 //! kept as long as a live one.
 //!
 //! Retention, all configurable (`[history]`): trend rows are kept at full resolution for
-//! `full_resolution_h`, then folded into min/mean/max per `aggregate_s` up to
-//! `trend_days`; snapshots up to `snapshot_days`; and when the file's live pages exceed
-//! `max_mb`, the oldest data of every kind goes first until it fits.
+//! `full_resolution_h`, then folded into min/mean/max per `aggregate_s`, after
+//! `coarse_after_days` folded again per `coarse_aggregate_s`, up to `trend_days`; every
+//! periodic snapshot for `snapshot_dense_h`, then one per `snapshot_sparse_every_h`
+//! (those taken at alarm transitions all), up to `snapshot_days`; and when the file's live
+//! pages exceed `max_mb`, the oldest data of every kind goes first until it fits. The
+//! defaults keep 1000 channels reporting 1.56 times a second for 90 days within 10 GB
+//! (`cargo bench --bench history`).
 
 pub mod live;
 pub mod store;
@@ -353,6 +357,14 @@ pub struct HistoryOptions {
     pub full_resolution_ms: i64,
     /// Width of a downsampled trend bucket, ms.
     pub aggregate_ms: i64,
+    /// Buckets older than this are folded into wider ones, ms.
+    pub coarse_after_ms: i64,
+    /// Width of the wider buckets, ms (a multiple of `aggregate_ms`).
+    pub coarse_aggregate_ms: i64,
+    /// Every periodic snapshot kept for, ms.
+    pub snapshot_dense_ms: i64,
+    /// One periodic snapshot per this span kept beyond `snapshot_dense_ms`, ms.
+    pub snapshot_sparse_every_ms: i64,
     /// Trend (downsampled) kept for, ms.
     pub trend_ms: i64,
     /// Snapshots kept for, ms.
@@ -373,6 +385,14 @@ impl HistoryOptions {
             snapshot_every_ms: (c.snapshot_every_min * 60_000.0).round() as i64,
             full_resolution_ms: ms(c.full_resolution_h),
             aggregate_ms: (c.aggregate_s * 1000.0).round() as i64,
+            coarse_after_ms: ms(c.coarse_after_days * 24.0),
+            // A whole number of fine buckets, so that a fine bucket lies in one wide one.
+            coarse_aggregate_ms: {
+                let fine = (c.aggregate_s * 1000.0).round().max(1.0);
+                ((c.coarse_aggregate_s * 1000.0 / fine).round().max(1.0) * fine) as i64
+            },
+            snapshot_dense_ms: ms(c.snapshot_dense_h),
+            snapshot_sparse_every_ms: ms(c.snapshot_sparse_every_h).max(1),
             trend_ms: ms(c.trend_days * 24.0),
             snapshot_ms: ms(c.snapshot_days * 24.0),
             max_bytes: c.max_mb.saturating_mul(1024 * 1024),

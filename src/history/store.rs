@@ -446,6 +446,13 @@ impl WriteDb {
         for &c in &channels {
             out.deleted += self.fold(c, fold_before, agg)?;
         }
+        let coarse = o.coarse_aggregate_ms.max(agg);
+        if coarse > agg {
+            let coarse_before = (now - o.coarse_after_ms).div_euclid(coarse) * coarse;
+            for &c in &channels {
+                out.deleted += self.fold_coarse(c, coarse_before, coarse)?;
+            }
+        }
         let tx = self.conn.transaction()?;
         for &c in &channels {
             let trend_cut = now - o.trend_ms;
@@ -464,6 +471,21 @@ impl WriteDb {
             out.deleted += tx.execute(
                 "DELETE FROM snapshots WHERE channel = ?1 AND time_ms < ?2",
                 params![c, now - o.snapshot_ms],
+            )? as u64;
+            // Past the dense span, the first periodic snapshot of each sparse period stays;
+            // those of alarm transitions all stay.
+            out.deleted += tx.execute(
+                "DELETE FROM snapshots WHERE channel = ?1 AND time_ms < ?2
+                   AND json_extract(meta, '$.reason.kind') = 'periodic'
+                   AND id NOT IN (
+                     SELECT min(id) FROM snapshots WHERE channel = ?1 AND time_ms < ?2
+                       AND json_extract(meta, '$.reason.kind') = 'periodic'
+                     GROUP BY time_ms / ?3)",
+                params![
+                    c,
+                    now - o.snapshot_dense_ms,
+                    o.snapshot_sparse_every_ms.max(1)
+                ],
             )? as u64;
         }
         tx.commit()?;
@@ -552,6 +574,62 @@ impl WriteDb {
         tx.execute(
             "DELETE FROM trend WHERE channel = ?1 AND time_ms <= ?2",
             params![c, last_t],
+        )?;
+        tx.commit()?;
+        Ok(n)
+    }
+}
+
+impl WriteDb {
+    /// Folds the buckets of channel `c` before `before` into buckets of `coarse` ms. The
+    /// bucket that starts a wide one is its seed and is merged into, never read as a
+    /// fine one again, so each fine bucket is folded once. Returns the buckets folded.
+    fn fold_coarse(&mut self, c: i64, before: i64, coarse: i64) -> rusqlite::Result<u64> {
+        let tx = self.conn.transaction()?;
+        let mut buckets: std::collections::BTreeMap<i64, Acc> = Default::default();
+        let mut n = 0u64;
+        let mut last_t = i64::MIN;
+        {
+            let mut st = tx.prepare_cached(
+                "SELECT time_ms, n, v FROM trend_agg WHERE channel = ?1 AND time_ms < ?2 AND time_ms % ?3 != 0 ORDER BY time_ms LIMIT 500000",
+            )?;
+            let mut rows = st.query(params![c, before, coarse])?;
+            while let Some(r) = rows.next()? {
+                let t: i64 = r.get(0)?;
+                let rows_in: i64 = r.get(1)?;
+                let v: Vec<u8> = r.get(2)?;
+                buckets
+                    .entry(t.div_euclid(coarse) * coarse)
+                    .or_default()
+                    .add_agg(&decode_values(&v), rows_in.max(0) as u64);
+                n += 1;
+                last_t = t;
+            }
+        }
+        if n == 0 {
+            return Ok(0);
+        }
+        {
+            let mut old = tx
+                .prepare_cached("SELECT n, v FROM trend_agg WHERE channel = ?1 AND time_ms = ?2")?;
+            let mut put = tx.prepare_cached(
+                "INSERT OR REPLACE INTO trend_agg (channel, time_ms, n, v) VALUES (?1, ?2, ?3, ?4)",
+            )?;
+            for (&t, acc) in &mut buckets {
+                if let Some((on, ov)) = old
+                    .query_row(params![c, t], |r| {
+                        Ok((r.get::<_, i64>(0)?, r.get::<_, Vec<u8>>(1)?))
+                    })
+                    .optional()?
+                {
+                    acc.add_agg(&decode_values(&ov), on.max(0) as u64);
+                }
+                put.execute(params![c, t, acc.rows as i64, encode_values(&acc.encode())])?;
+            }
+        }
+        tx.execute(
+            "DELETE FROM trend_agg WHERE channel = ?1 AND time_ms <= ?2 AND time_ms < ?3 AND time_ms % ?4 != 0",
+            params![c, last_t, before, coarse],
         )?;
         tx.commit()?;
         Ok(n)
@@ -1096,6 +1174,10 @@ mod tests {
             snapshot_every_ms: 600_000,
             full_resolution_ms: 3_600_000,
             aggregate_ms: 60_000,
+            coarse_after_ms: 100 * 86_400_000,
+            coarse_aggregate_ms: 60_000,
+            snapshot_dense_ms: 100 * 86_400_000,
+            snapshot_sparse_every_ms: 3_600_000,
             trend_ms: 10 * 3_600_000,
             snapshot_ms: 10 * 3_600_000,
             max_bytes: 1 << 40,
@@ -1159,6 +1241,83 @@ mod tests {
         assert!(t.points.is_empty(), "{:?}", t.points);
         let t = r.trend(&q(0, 13 * 3_600_000, 13)).unwrap();
         assert_eq!(t.points.iter().map(|p| p.n).sum::<u64>(), 3 * 3600 + 1);
+    }
+
+    #[test]
+    fn old_buckets_fold_wider_and_old_snapshots_thin_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("h.sqlite");
+        let mut db = WriteDb::open(&path).unwrap();
+        let snap = |t: i64, reason: SnapshotReason| Snapshot {
+            channel: "a".into(),
+            time_ms: t,
+            reason,
+            sample_rate_hz: 1000.0,
+            first_sample_index: 0,
+            shaft_hz: 10.0,
+            verdict: "normal".into(),
+            raw: None,
+            envelope: None,
+            waveform: vec![0.5; 16],
+        };
+        // Five hours of one row a second (value = minute of the hour), a periodic
+        // snapshot every ten minutes and one of a transition at 0:35.
+        let mut b = Batch::default();
+        for s in 0..5 * 3600 {
+            b.trend.push(row("a", s * 1000, (s / 60 % 60) as f32));
+        }
+        for m in (0..300).step_by(10) {
+            b.snapshots.push(snap(m * 60_000, SnapshotReason::Periodic));
+        }
+        let transition = SnapshotReason::Transition {
+            rule: "r".into(),
+            level: "alert".into(),
+        };
+        b.snapshots.push(snap(35 * 60_000, transition.clone()));
+        db.commit(&b).unwrap();
+        let o = HistoryOptions {
+            coarse_after_ms: 2 * 3_600_000,
+            coarse_aggregate_ms: 900_000,
+            snapshot_dense_ms: 2 * 3_600_000,
+            snapshot_sparse_every_ms: 3_600_000,
+            ..options()
+        };
+        db.retention(&o).unwrap();
+        let r = HistoryReader::open(&path).unwrap();
+        // Newest 4:59:59: minutes before 3:59 folded, and before 2:45 (two hours back,
+        // on the 15-minute grid) folded again: 11 wide buckets and 74 minutes.
+        let [raw, agg, snaps, _] = r.counts().unwrap();
+        assert_eq!((raw, agg), (3660, 11 + 74));
+        let t = r
+            .trend(&TrendQuery {
+                channel: "a".into(),
+                indicator: 0,
+                since_ms: 0,
+                until_ms: 3 * 3_600_000,
+                points: 12,
+            })
+            .unwrap();
+        assert_eq!(t.points.len(), 12);
+        for p in &t.points {
+            assert_eq!((p.n, p.min), (900, (p.time_ms / 60_000 % 60) as f64));
+            assert_eq!(p.max, p.min + 14.0);
+            assert!((p.mean - (p.min + 7.0)).abs() < 1e-6, "{p:?}");
+        }
+        // A second pass folds nothing twice.
+        db.retention(&o).unwrap();
+        assert_eq!(r.counts().unwrap()[1], 11 + 74);
+        // Snapshots before 2:59:59: the first of each hour (0:00, 1:00, 2:00) and the
+        // transition's; the twelve after it all.
+        assert_eq!(snaps, 3 + 1 + 12);
+        let left: Vec<i64> = r
+            .snapshots("a", 0, 3 * 3_600_000 + 15 * 60_000, 100)
+            .unwrap()
+            .iter()
+            .map(|s| s.time_ms / 60_000)
+            .collect();
+        let mut sorted = left.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, [0, 35, 60, 120, 180, 190]);
     }
 
     #[test]

@@ -4,8 +4,10 @@
 //! (budget 10 GB).
 //!
 //! A channel reports once a hop: 16384 samples at 25.6 kHz, 1.5625 reports a second,
-//! 135,000 a day. Steady state over 90 days: the last day at full resolution, 89 days of
-//! one-minute buckets, 90 days of snapshots (one every 10 minutes).
+//! 135,000 a day. Steady state over 90 days with the defaults: the last 2 hours at full
+//! resolution, one-minute buckets to 2 days, half-hour buckets beyond; a snapshot every
+//! 10 minutes for the last day and one a day beyond (none at alarm transitions: a
+//! healthy machine).
 //!
 //! `cargo bench --bench history` prints the figures.
 
@@ -95,13 +97,22 @@ fn main() {
     let per_bucket = (b - empty - c[0] as f64 * per_row) / c[1] as f64;
     let (c, b) = measure(24.0, false, true);
     let per_snapshot = (b - empty) / c[2] as f64;
+    let day_ms = 86_400_000.0;
     let rows_day = reports_per_s * 86_400.0;
-    let buckets_day = 86_400_000.0 / o.aggregate_ms as f64;
-    let snaps_day = 86_400_000.0 / o.snapshot_every_ms as f64;
-    let days = o.trend_ms as f64 / 86_400_000.0;
-    let full_days = o.full_resolution_ms as f64 / 86_400_000.0;
-    let trend = rows_day * per_row * full_days + buckets_day * per_bucket * (days - full_days);
-    let snapshots = snaps_day * per_snapshot * days;
+    let buckets_day = day_ms / o.aggregate_ms as f64;
+    let coarse_day = day_ms / o.coarse_aggregate_ms as f64;
+    let snaps_day = day_ms / o.snapshot_every_ms as f64;
+    let days = o.trend_ms as f64 / day_ms;
+    let full_days = o.full_resolution_ms as f64 / day_ms;
+    let fine_days = (o.coarse_after_ms as f64 / day_ms).max(full_days) - full_days;
+    let coarse_days = days - full_days - fine_days;
+    let dense_days = o.snapshot_dense_ms as f64 / day_ms;
+    let sparse_days = o.snapshot_ms as f64 / day_ms - dense_days;
+    let snaps = snaps_day * dense_days + sparse_days * day_ms / o.snapshot_sparse_every_ms as f64;
+    let trend = rows_day * per_row * full_days
+        + buckets_day * per_bucket * fine_days
+        + coarse_day * per_bucket * coarse_days;
+    let snapshots = snaps * per_snapshot;
     let total = trend + snapshots;
     println!(
         "history size, default [history] settings, one channel reporting {reports_per_s} times a second:"
@@ -111,12 +122,13 @@ fn main() {
         rows_day * per_row / 1e6
     );
     println!(
-        "  one-minute bucket:   {per_bucket:.1} B ({buckets_day:.0} a day = {:.3} MB a day)",
-        buckets_day * per_bucket / 1e6
+        "  bucket:              {per_bucket:.1} B ({buckets_day:.0} a day of one minute, {coarse_day:.0} of {} s)",
+        o.coarse_aggregate_ms / 1000
     );
     println!(
-        "  snapshot:            {per_snapshot:.0} B ({snaps_day:.0} a day = {:.2} MB a day)",
-        snaps_day * per_snapshot / 1e6
+        "  snapshot:            {per_snapshot:.0} B ({snaps_day:.0} a day for {:.0} h, then one per {:.0} h: {snaps:.0} kept)",
+        dense_days * 24.0,
+        o.snapshot_sparse_every_ms as f64 / 3.6e6
     );
     println!(
         "  steady state over {days} days: trend {:.1} MB + snapshots {:.1} MB = {:.1} MB per channel, {:.3} MB per channel-day",

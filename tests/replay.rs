@@ -58,7 +58,12 @@ fn femto_runs_warn_earlier_than_the_plain_rms_rule() {
         ("Bearing3_1", 496, "2011-04-07"),
     ] {
         let out = tmp.path().join(run);
-        let t = replay(&["--anchor"], &femto.join(run), &out);
+        let plot = tmp.path().join(format!("{run}.svg"));
+        let t = replay(
+            &["--anchor", "--plot", plot.to_str().unwrap()],
+            &femto.join(run),
+            &out,
+        );
         let anchor = rule(&t, "anchor-rms-3sigma");
         // The reference rule as measured by hand: alarm on the third record in a row
         // (the first of the three is 1941 = 2.39 h and 494 = 0.06 h before the end).
@@ -106,6 +111,7 @@ fn femto_runs_warn_earlier_than_the_plain_rms_rule() {
         let first = transitions.iter().map(|e| e["time_ms"].as_i64().unwrap());
         assert_eq!(Some(min), first.clone().min());
         assert_eq!(Some(max), first.max());
+        check_plot(&plot, transitions, run);
         leads.push(l);
         anchors.push(a);
     }
@@ -122,6 +128,64 @@ fn femto_runs_warn_earlier_than_the_plain_rms_rule() {
     // The goal of three times the reference's median lead is not met on these two runs
     // (see the README); this guards what the defaults do reach.
     assert!(ml >= 1.5 * ma, "median lead {ml} h, reference {ma} h");
+}
+
+/// The `--plot` SVG: a panel per default indicator, each channel's life drawn in each,
+/// and every transition a vertical line in its level's colour in every panel.
+fn check_plot(plot: &Path, transitions: &[Value], run: &str) {
+    let svg = std::fs::read_to_string(plot).expect("the --plot file");
+    assert!(svg.trim_start().starts_with("<svg"), "{run}: not an SVG");
+    let lines: Vec<(String, usize)> = svg
+        .split("<polyline")
+        .skip(1)
+        .map(|p| {
+            let tag = &p[..p.find("/>").unwrap_or(p.len())];
+            let stroke = tag
+                .split("stroke=\"")
+                .nth(1)
+                .and_then(|x| x.split('"').next())
+                .unwrap_or("")
+                .to_ascii_uppercase();
+            let points = tag
+                .split("points=\"")
+                .nth(1)
+                .and_then(|x| x.split('"').next())
+                .map_or(0, |x| x.split_whitespace().count());
+            (stroke, points)
+        })
+        .collect();
+    let texts: Vec<&str> = svg
+        .split("<text")
+        .skip(1)
+        .filter_map(|t| Some(t.split_once('>')?.1.split("</text>").next()?.trim()))
+        .collect();
+    let panels = ["rms_mps2", "kurtosis", "band_kurtosis", "evidence"];
+    for name in panels.iter().chain(&["hours from the first record"]) {
+        assert!(texts.contains(name), "{run}: no {name:?} in {texts:?}");
+    }
+    // Both accelerometers (horizontal, vertical), their whole life in each panel.
+    for colour in ["#1F77B4", "#2CA02C"] {
+        let long = lines
+            .iter()
+            .filter(|(s, n)| s == colour && *n > 100)
+            .count();
+        assert_eq!(long, panels.len(), "{run}: series {colour}");
+    }
+    let level_colour = |to: &str| match to {
+        "danger" => "#D62728",
+        "alert" => "#FF7F0E",
+        "sensor_fault" => "#9467BD",
+        _ => "#A0A0A0",
+    };
+    for colour in ["#D62728", "#FF7F0E", "#A0A0A0"] {
+        let want = transitions
+            .iter()
+            .filter(|e| level_colour(e["to"].as_str().unwrap_or("")) == colour)
+            .count()
+            * panels.len();
+        let got = lines.iter().filter(|(s, n)| s == colour && *n == 2).count();
+        assert_eq!(got, want, "{run}: transition lines {colour}");
+    }
 }
 
 /// Forty IMS-style snapshots of Gaussian noise (four channels, 1 s at 20 kHz, ten

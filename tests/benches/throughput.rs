@@ -11,6 +11,15 @@
 //! cargo bench --bench throughput -- --channels 1000 --seconds 60
 //! cargo bench --bench throughput -- --channels 250,500,1000 --seconds 60
 //! cargo bench --bench throughput -- --channels 1000 --kurtogram-every 4
+//! cargo bench --bench throughput -- --channels 1000 --seconds 20 --http-rps 0,300,0,300
+//! ```
+//!
+//! `--http-rps` runs each N once per rate given, in that order, with that many
+//! `GET /api/v1/channels` a second (new connection each, paced on a fixed schedule from
+//! four client threads) during the measured period: the runs at 0 and at the rate, taken
+//! in turn, show whether HTTP load disturbs the analysis.
+//!
+//! ```text
 //! ```
 //! A run passes when it has zero gaps, zero skipped windows, every window real time asks
 //! for, and a p99 latency under 50 ms.
@@ -35,6 +44,8 @@ struct Args {
     threads: usize,
     /// `analysis.kurtogram_every`, when given (else the daemon's default).
     kurtogram_every: Option<u32>,
+    /// HTTP request rates to run each N at, requests per second.
+    http_rps: Vec<f64>,
 }
 
 fn args() -> Args {
@@ -44,6 +55,7 @@ fn args() -> Args {
         per_stream: 100,
         threads: 0,
         kurtogram_every: None,
+        http_rps: vec![0.0],
     };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -71,6 +83,13 @@ fn args() -> Args {
             }
             "--kurtogram-every" => {
                 a.kurtogram_every = Some(v.parse().expect("--kurtogram-every K"));
+                i += 1;
+            }
+            "--http-rps" => {
+                a.http_rps = v
+                    .split(',')
+                    .map(|x| x.parse().expect("--http-rps R[,R..]"))
+                    .collect();
                 i += 1;
             }
             // cargo bench passes --bench; ignore what is not ours.
@@ -232,7 +251,78 @@ impl Drop for Killer {
     }
 }
 
-fn run(n: usize, a: &Args) -> bool {
+/// What the HTTP load got.
+struct HttpLoad {
+    ok: usize,
+    failed: usize,
+    /// Response times of the answered requests, seconds, sorted.
+    times: Vec<f64>,
+}
+
+impl HttpLoad {
+    fn quantile_ms(&self, q: f64) -> f64 {
+        if self.times.is_empty() {
+            return f64::NAN;
+        }
+        let i = ((self.times.len() - 1) as f64 * q).round() as usize;
+        self.times[i] * 1e3
+    }
+}
+
+/// `rps` requests a second of `GET /api/v1/channels` for `span`, from four threads on a
+/// fixed schedule (a late request does not move the next ones); `None` at rate 0.
+fn http_load(port: u16, rps: f64, span: Duration) -> Option<std::thread::JoinHandle<HttpLoad>> {
+    if rps <= 0.0 {
+        return None;
+    }
+    Some(std::thread::spawn(move || {
+        const THREADS: usize = 4;
+        let start = Instant::now();
+        let period = Duration::from_secs_f64(THREADS as f64 / rps);
+        let workers: Vec<_> = (0..THREADS)
+            .map(|k| {
+                std::thread::spawn(move || {
+                    let mut got = HttpLoad {
+                        ok: 0,
+                        failed: 0,
+                        times: Vec::new(),
+                    };
+                    let mut next = start + period.mul_f64(k as f64 / THREADS as f64);
+                    while next < start + span {
+                        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+                            std::thread::sleep(wait);
+                        }
+                        let t = Instant::now();
+                        match get(port, "/api/v1/channels") {
+                            Some(_) => {
+                                got.ok += 1;
+                                got.times.push(t.elapsed().as_secs_f64());
+                            }
+                            None => got.failed += 1,
+                        }
+                        next += period;
+                    }
+                    got
+                })
+            })
+            .collect();
+        let mut all = HttpLoad {
+            ok: 0,
+            failed: 0,
+            times: Vec::new(),
+        };
+        for w in workers {
+            let g = w.join().expect("an HTTP load thread");
+            all.ok += g.ok;
+            all.failed += g.failed;
+            all.times.extend(g.times);
+        }
+        all.times.sort_by(f64::total_cmp);
+        all
+    }))
+}
+
+fn run(n: usize, rps: f64, a: &Args) -> bool {
     let dir = tempfile::tempdir().unwrap();
     let streams = n.div_ceil(a.per_stream);
     let tag = format!("tp{}-{n}", std::process::id());
@@ -323,7 +413,9 @@ fn run(n: usize, a: &Args) -> bool {
     let cpu0 = cpu_seconds(daemon_pid);
     let pcpu0: f64 = pub_pids.iter().map(|p| cpu_seconds(*p)).sum();
     let t_start = Instant::now();
+    let load = http_load(port, rps, Duration::from_secs_f64(a.seconds));
     std::thread::sleep(Duration::from_secs_f64(a.seconds));
+    let http = load.map(|l| l.join().expect("the HTTP load"));
     let m1 = scrape();
     let elapsed = t_start.elapsed().as_secs_f64();
     let cpu = (cpu_seconds(daemon_pid) - cpu0) / elapsed;
@@ -360,8 +452,17 @@ fn run(n: usize, a: &Args) -> bool {
         && skipped == 0.0
         && windows >= 0.98 * want_windows
         && p99 < 50.0;
+    let http = http.map_or(String::new(), |h| {
+        format!(
+            " | HTTP {:.0} req/s ({} failed), response p50 {:.1} p99 {:.1} ms",
+            h.ok as f64 / elapsed,
+            h.failed,
+            h.quantile_ms(0.5),
+            h.quantile_ms(0.99)
+        )
+    });
     println!(
-        "N={n:5} streams={streams:3} {elapsed:5.1} s | frames {frames:.0}/{want_frames:.0} gaps {gaps} missed {missed} rejected {rejected} | windows {windows:.0}/{want_windows:.0} skipped {skipped} kurtograms deferred {deferred} | latency p50 {:.1} p90 {:.1} p99 {:.1} ms | window p50 {:.2} p99 {:.2} ms | daemon CPU {:.2} cores, publishers {:.2} | RSS {rss:.0} MiB (peak {hwm:.0}) | {}",
+        "N={n:5} streams={streams:3} {elapsed:5.1} s{http} | frames {frames:.0}/{want_frames:.0} gaps {gaps} missed {missed} rejected {rejected} | windows {windows:.0}/{want_windows:.0} skipped {skipped} kurtograms deferred {deferred} | latency p50 {:.1} p90 {:.1} p99 {:.1} ms | window p50 {:.2} p99 {:.2} ms | daemon CPU {:.2} cores, publishers {:.2} | RSS {rss:.0} MiB (peak {hwm:.0}) | {}",
         lat(0.5),
         lat(0.9),
         p99,
@@ -388,7 +489,11 @@ fn main() {
     );
     let mut best = None;
     for &n in &a.channels {
-        if run(n, &a) {
+        let mut all = true;
+        for &rps in &a.http_rps {
+            all &= run(n, rps, &a);
+        }
+        if all {
             best = best.max(Some(n));
         }
     }

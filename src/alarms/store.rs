@@ -671,13 +671,27 @@ impl Store {
             )
             .optional()
             .map_err(|e| self.err(e))?;
+        // Transitions age from the newest one, not from the wall: those of a replayed
+        // recording, dated by the recording, are kept as long as live ones.
+        let newest: Option<i64> = self
+            .conn
+            .query_row("SELECT max(time_ms) FROM transitions", [], |row| row.get(0))
+            .map_err(|e| self.err(e))?;
+        let transition_cutoff = newest.map_or(cutoff, |n| {
+            n.min(now_ms)
+                .saturating_sub(i64::try_from(r.max_age.as_millis()).unwrap_or(i64::MAX))
+        });
         let b = self
             .conn
             .execute(
                 "DELETE FROM transitions WHERE id IN (SELECT t.id FROM transitions t WHERE (t.time_ms < ?1 OR t.id <= ?2) \
                  AND NOT EXISTS (SELECT 1 FROM outbox o WHERE o.transition_id = t.id) \
                  AND NOT EXISTS (SELECT 1 FROM alarms a WHERE a.last_transition = t.id) ORDER BY t.id LIMIT ?3)",
-                params![cutoff, edge.unwrap_or(i64::MIN), PRUNE_BATCH as i64],
+                params![
+                    transition_cutoff,
+                    edge.unwrap_or(i64::MIN),
+                    PRUNE_BATCH as i64
+                ],
             )
             .map_err(|e| self.err(e))?;
         Ok(a + b)
@@ -938,6 +952,38 @@ mod tests {
         assert!(!s.resume_sink("hook", 90).unwrap(), "resumed once");
         let st = s.sink("hook").unwrap().unwrap();
         assert_eq!((st.paused_ms, st.resumed_ms), (None, Some(80)));
+    }
+
+    #[test]
+    fn a_replayed_recordings_transitions_age_from_the_newest_not_the_wall() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        // Transitions of a recording made sixteen years before the wall clock.
+        let batch: Vec<NewTransition> = (0..20)
+            .map(|i| t("a", "ok", "alert", 1_291_196_379_000 + i * 60_000))
+            .collect();
+        s.commit(&batch).unwrap();
+        while let Some(row) = s.next_outbox("hook").unwrap() {
+            s.delivered(row.id, 1_291_196_379_000).unwrap();
+        }
+        let year = Retention {
+            max_age: Duration::from_secs(400 * 86_400),
+            transitions: 1000,
+            notifications: 1000,
+        };
+        while s.prune(1_797_879_168_000, &year).unwrap() > 0 {}
+        assert_eq!(s.transition_count().unwrap(), 20);
+        // Within the recording, the age limit still counts back from its newest.
+        let ten_minutes = Retention {
+            max_age: Duration::from_secs(600),
+            ..year
+        };
+        while s.prune(1_797_879_168_000, &ten_minutes).unwrap() > 0 {}
+        assert_eq!(
+            s.transition_count().unwrap(),
+            11,
+            "those of its last ten minutes"
+        );
     }
 
     #[test]

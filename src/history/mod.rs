@@ -10,8 +10,8 @@
 //!
 //! Time is the caller's: every row carries the time given with it (the report's time
 //! live, the recording's time in a replay), and the retention reads its clock from the
-//! newest row written, not from the wall, so a replayed history of an old recording is
-//! kept as long as a live one.
+//! newest report or snapshot written, not from the wall, so a replayed history of an old recording is
+//! kept as long as a live one, even when it is served and its stream goes stale.
 //!
 //! Retention, all configurable (`[history]`): trend rows are kept at full resolution for
 //! `full_resolution_h`, then folded into min/mean/max per `aggregate_s`, after

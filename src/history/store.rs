@@ -387,9 +387,11 @@ impl WriteDb {
                     let c = Self::channel_id(&tx, &mut ids, &t.channel)?;
                     bytes += (t.rule.len() + t.from.len() + t.to.len() + 16) as u64;
                     ins.execute(params![c, t.time_ms, t.rule, t.from, t.to])?;
-                    newest = newest.max(t.time_ms);
                 }
             }
+            // Reports and their snapshots move the clock, transitions do not: one without a
+            // report (a stream gone stale while a replayed history is served) carries the
+            // wall clock, and would have the retention delete the recording as years old.
             if newest > i64::MIN {
                 tx.execute(
                     "INSERT INTO clock (id, newest_ms) VALUES (0, ?1)
@@ -552,24 +554,7 @@ impl WriteDb {
         if n == 0 {
             return Ok(0);
         }
-        {
-            let mut old = tx
-                .prepare_cached("SELECT n, v FROM trend_agg WHERE channel = ?1 AND time_ms = ?2")?;
-            let mut put = tx.prepare_cached(
-                "INSERT OR REPLACE INTO trend_agg (channel, time_ms, n, v) VALUES (?1, ?2, ?3, ?4)",
-            )?;
-            for (&t, acc) in &mut buckets {
-                if let Some((on, ov)) = old
-                    .query_row(params![c, t], |r| {
-                        Ok((r.get::<_, i64>(0)?, r.get::<_, Vec<u8>>(1)?))
-                    })
-                    .optional()?
-                {
-                    acc.add_agg(&decode_values(&ov), on as u64);
-                }
-                put.execute(params![c, t, acc.rows as i64, encode_values(&acc.encode())])?;
-            }
-        }
+        store_buckets(&tx, c, &mut buckets)?;
         // Only what was read: a pass cut short by the limit leaves the rest for the next.
         tx.execute(
             "DELETE FROM trend WHERE channel = ?1 AND time_ms <= ?2",
@@ -609,24 +594,7 @@ impl WriteDb {
         if n == 0 {
             return Ok(0);
         }
-        {
-            let mut old = tx
-                .prepare_cached("SELECT n, v FROM trend_agg WHERE channel = ?1 AND time_ms = ?2")?;
-            let mut put = tx.prepare_cached(
-                "INSERT OR REPLACE INTO trend_agg (channel, time_ms, n, v) VALUES (?1, ?2, ?3, ?4)",
-            )?;
-            for (&t, acc) in &mut buckets {
-                if let Some((on, ov)) = old
-                    .query_row(params![c, t], |r| {
-                        Ok((r.get::<_, i64>(0)?, r.get::<_, Vec<u8>>(1)?))
-                    })
-                    .optional()?
-                {
-                    acc.add_agg(&decode_values(&ov), on.max(0) as u64);
-                }
-                put.execute(params![c, t, acc.rows as i64, encode_values(&acc.encode())])?;
-            }
-        }
+        store_buckets(&tx, c, &mut buckets)?;
         tx.execute(
             "DELETE FROM trend_agg WHERE channel = ?1 AND time_ms <= ?2 AND time_ms < ?3 AND time_ms % ?4 != 0",
             params![c, last_t, before, coarse],
@@ -634,6 +602,32 @@ impl WriteDb {
         tx.commit()?;
         Ok(n)
     }
+}
+
+/// Writes the folded `buckets` of channel `c`, each merged with the bucket already stored
+/// at its time.
+fn store_buckets(
+    tx: &rusqlite::Transaction<'_>,
+    c: i64,
+    buckets: &mut std::collections::BTreeMap<i64, Acc>,
+) -> rusqlite::Result<()> {
+    let mut old =
+        tx.prepare_cached("SELECT n, v FROM trend_agg WHERE channel = ?1 AND time_ms = ?2")?;
+    let mut put = tx.prepare_cached(
+        "INSERT OR REPLACE INTO trend_agg (channel, time_ms, n, v) VALUES (?1, ?2, ?3, ?4)",
+    )?;
+    for (&t, acc) in buckets.iter_mut() {
+        if let Some((on, ov)) = old
+            .query_row(params![c, t], |r| {
+                Ok((r.get::<_, i64>(0)?, r.get::<_, Vec<u8>>(1)?))
+            })
+            .optional()?
+        {
+            acc.add_agg(&decode_values(&ov), on.max(0) as u64);
+        }
+        put.execute(params![c, t, acc.rows as i64, encode_values(&acc.encode())])?;
+    }
+    Ok(())
 }
 
 /// Min, sum and count of each indicator over a bucket, and the rows it folds.
@@ -1241,6 +1235,31 @@ mod tests {
         assert!(t.points.is_empty(), "{:?}", t.points);
         let t = r.trend(&q(0, 13 * 3_600_000, 13)).unwrap();
         assert_eq!(t.points.iter().map(|p| p.n).sum::<u64>(), 3 * 3600 + 1);
+    }
+
+    #[test]
+    fn a_transition_on_another_clock_does_not_age_the_history() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("h.sqlite");
+        let mut db = WriteDb::open(&path).unwrap();
+        // A recording's hour, then a sensor fault dated sixteen years later.
+        let mut b = Batch::default();
+        for s in 0..3600 {
+            b.trend.push(row("a", 1_291_196_379_000 + s * 1000, 1.0));
+        }
+        b.transitions.push(TransitionRow {
+            channel: "a".into(),
+            time_ms: 1_797_879_168_000,
+            rule: "sensor".into(),
+            from: "ok".into(),
+            to: "sensor_fault".into(),
+        });
+        db.commit(&b).unwrap();
+        db.retention(&options()).unwrap();
+        let r = HistoryReader::open(&path).unwrap();
+        assert_eq!(r.newest_ms().unwrap(), Some(1_291_196_379_000 + 3_599_000));
+        let [raw, agg, _, transitions] = r.counts().unwrap();
+        assert_eq!((raw + agg > 0, transitions), (true, 1), "nothing aged out");
     }
 
     #[test]

@@ -402,14 +402,17 @@ pub fn run(
             .with_context(|| format!("cannot serve HTTP on {address}"))?;
         info!(address = %address, max_connections = limits.max_connections, "HTTP listening");
         let mut notifier = tokio::spawn(notifier.run(wake, stop_rx));
+        let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
         let watcher = {
-            let model = model.clone();
+            let (model, seen) = (model.clone(), seen.clone());
             tokio::spawn(async move {
-                let mut seen = Vec::new();
                 let mut tick = tokio::time::interval(Duration::from_millis(500));
                 loop {
                     tick.tick().await;
-                    watch_streams(&model.streams, &mut seen);
+                    watch_streams(
+                        &model.streams,
+                        &mut seen.lock().unwrap_or_else(|p| p.into_inner()),
+                    );
                 }
             })
         };
@@ -427,6 +430,11 @@ pub fn run(
         )
         .await;
         watcher.abort();
+        // What changed since the last tick is logged before the exit, not lost.
+        watch_streams(
+            &model.streams,
+            &mut seen.lock().unwrap_or_else(|p| p.into_inner()),
+        );
         let until = share_end(&began, total, NOTIFIER_SHARE);
         let left = until.saturating_duration_since(Instant::now());
         if tokio::time::timeout(left, &mut notifier).await.is_err() {

@@ -13,6 +13,7 @@
 //!
 //! Without Chromium the test says why and passes, unless `ROTORWATCH_REQUIRE_DATA=1`.
 
+mod common;
 mod stack;
 
 use serde_json::{Value, json};
@@ -243,6 +244,122 @@ const CANVAS_PIXELS: &str = r##"((ids) => {
 
 fn pixels(b: &mut Browser, s: &str, ids: &[&str]) -> Value {
     b.eval(s, &format!("{CANVAS_PIXELS}({})", json!(ids)))
+}
+
+/// Opaque pixels of canvas `id` within `tol` (sum of the channel differences) of each
+/// named colour, and the coloured ones (neither white nor grey) of the whole canvas.
+const COLOUR_PIXELS: &str = r##"((id, colours, tol) => {
+  const rgb = h => [1, 3, 5].map(i => parseInt(h.slice(i, i + 2), 16));
+  const c = document.getElementById(id);
+  if (!c || !c.width || !c.height) return null;
+  const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+  const want = Object.entries(colours).map(([k, v]) => [k, rgb(v)]);
+  const out = { coloured: 0 }; for (const [k] of want) out[k] = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    if (d[i + 3] !== 255) continue;
+    const mx = Math.max(d[i], d[i + 1], d[i + 2]), mn = Math.min(d[i], d[i + 1], d[i + 2]);
+    if (mx - mn > 40) out.coloured++;
+    for (const [k, q] of want) if (Math.abs(d[i] - q[0]) + Math.abs(d[i + 1] - q[1]) + Math.abs(d[i + 2] - q[2]) <= tol) out[k]++;
+  }
+  return out;
+})"##;
+
+fn colour_pixels(b: &mut Browser, s: &str, id: &str, colours: Value, tol: u32) -> Value {
+    b.eval(
+        s,
+        &format!("{COLOUR_PIXELS}({}, {colours}, {tol})", json!(id)),
+    )
+}
+
+/// The alarm level colours of the palette, written out so that the page cannot grade
+/// itself.
+fn level_colours() -> Value {
+    json!({"ok": "#2a7f2a", "alert": "#c77700", "danger": "#b00020"})
+}
+
+/// A click as a user makes it: the pointer moves there, presses and releases.
+fn click_at(b: &mut Browser, s: &str, x: f64, y: f64) {
+    for (kind, button, count) in [
+        ("mouseMoved", "none", 0),
+        ("mousePressed", "left", 1),
+        ("mouseReleased", "left", 1),
+    ] {
+        b.call(
+            Some(s),
+            "Input.dispatchMouseEvent",
+            json!({"type": kind, "x": x, "y": y, "button": button, "clickCount": count}),
+        );
+    }
+}
+
+/// A screenshot of the element `selector` only (CSS pixels of the document).
+fn screenshot_of(b: &mut Browser, s: &str, selector: &str, path: &Path) {
+    let r = b.eval(
+        s,
+        &format!(
+            "(() => {{ const e = document.querySelector({}); e.scrollIntoView({{block: 'start'}}); const r = e.getBoundingClientRect();
+              return {{x: r.left + scrollX, y: r.top + scrollY, width: r.width, height: r.height, scale: 1}}; }})()",
+            json!(selector)
+        ),
+    );
+    let png = b.call(
+        Some(s),
+        "Page.captureScreenshot",
+        json!({"format": "png", "captureBeyondViewport": true, "clip": r}),
+    );
+    let png = base64_decode(png["data"].as_str().expect("screenshot data"));
+    std::fs::create_dir_all(path.parent().unwrap()).expect("target/viewer");
+    std::fs::write(path, &png).expect("the screenshot file");
+}
+
+/// The trend as the page holds it: points (of the uPlot data and non-null means), the x
+/// scale in ms, the chosen span in ms, limit lines, transitions drawn and labelled.
+const TREND_STATE: &str = r#"(() => { const t = window.rotorwatch && rotorwatch.charts.trend; if (!t || !t.u || !t.xr) return null;
+  const u = t.u;
+  return { points: t.points, data: u.data[0].length, means: u.data[1].filter(v => v !== null && isFinite(v)).length,
+    x: [u.scales.x.min * 1e3, u.scales.x.max * 1e3], span: [t.xr[0] * 1e3, t.xr[1] * 1e3],
+    first: u.data[0].length ? u.data[0][0] * 1e3 : null, last: u.data[0].length ? u.data[0][u.data[0].length - 1] * 1e3 : null,
+    limits: t.limits.map(l => l.label), marks: t.marks.length, drawn_marks: t.drawnMarks, mark_labels: (t.labels || []).map(l => l.text),
+    ylabel: u.axes[1].label, info: document.getElementById("trend-info").textContent }; })()"#;
+
+/// The waterfall's rows and its coloured pixels inside the rows.
+const WATERFALL_STATE: &str = r##"(() => { const w = window.rotorwatch && rotorwatch.charts.waterfall, c = document.getElementById("waterfall");
+  if (!w || !c || !w.rows) return null;
+  const d = c.getContext("2d").getImageData(w.left, w.top, w.width, w.rows * w.rowH).data;
+  let coloured = 0; for (let i = 0; i < d.length; i += 4) { const mx = Math.max(d[i], d[i + 1], d[i + 2]), mn = Math.min(d[i], d[i + 1], d[i + 2]); if (d[i + 3] === 255 && mx - mn > 40) coloured++; }
+  return { rows: w.rows, ids: w.ids.length, area: w.width * w.rows * w.rowH, coloured,
+    options: document.querySelectorAll("#snap-pick option").length - 1, info: document.getElementById("wf-info").textContent }; })()"##;
+
+/// The trend has points and its limit lines drawn in the level colours.
+fn assert_trend_drawn(b: &mut Browser, s: &str, what: &str, t: &Value) {
+    assert!(
+        t["data"].as_u64() == t["points"].as_u64() && t["means"] == t["data"],
+        "{what}: every trend point has its mean: {t}"
+    );
+    let labels: Vec<&str> = t["limits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for z in ["A/B 1.4 mm/s", "B/C 2.8 mm/s", "C/D 4.5 mm/s"] {
+        assert!(
+            labels
+                .iter()
+                .any(|l| l.contains("ISO 20816") && l.contains(z)),
+            "{what}: the ISO 20816 limit {z} is labelled: {labels:?}"
+        );
+    }
+    assert_eq!(t["ylabel"], "velocity RMS, mm/s", "{what}: the y axis");
+    // A dashed line across the plot is several hundred pixels of exactly its colour
+    // (lines sit on pixel centres).
+    let px = colour_pixels(b, s, "trend", level_colours(), 12);
+    for k in ["ok", "alert", "danger"] {
+        assert!(
+            px[k].as_u64() > Some(300),
+            "{what}: the {k}-coloured limit line is drawn: {px}"
+        );
+    }
 }
 
 fn spectra_ok(px: &Value) -> Result<(), String> {
@@ -623,6 +740,135 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
         "status: {status}"
     );
 
+    // The condition history of the demo (its data_dir holds history.sqlite from the
+    // start): the trend of velocity RMS over the demo's own minutes, with the ISO 20816
+    // zones and the rise to danger marked.
+    let t = wait_for("the trend", Duration::from_secs(20), || {
+        let t = b.eval(s, TREND_STATE);
+        (t["points"].as_u64() >= Some(5)).then_some(t)
+    });
+    assert_trend_drawn(&mut b, s, "demo", &t);
+    let (x0, x1) = (t["x"][0].as_f64().unwrap(), t["x"][1].as_f64().unwrap());
+    assert_eq!(t["x"], t["span"], "the x axis is pinned to the data: {t}");
+    assert!(
+        x1 > x0 && x1 - x0 < 10.0 * 60e3,
+        "the x axis spans the demo's minutes, not years: {t}"
+    );
+    assert!(
+        t["first"].as_f64().unwrap() >= x0 && t["last"].as_f64().unwrap() <= x1,
+        "every point inside the x axis: {t}"
+    );
+    assert!(
+        t["drawn_marks"].as_u64() >= Some(1)
+            && t["mark_labels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|l| l == "bearing-verdict → danger"),
+        "the rise to danger is marked and labelled: {t}"
+    );
+    // The waterfall: the snapshots of the first report and of the transition to danger.
+    let wf = wait_for("the waterfall", Duration::from_secs(20), || {
+        let w = b.eval(s, WATERFALL_STATE);
+        (w["rows"].as_u64() >= Some(2)).then_some(w)
+    });
+    assert!(
+        wf["coloured"].as_f64().unwrap() > 0.9 * wf["area"].as_f64().unwrap(),
+        "every waterfall row is drawn: {wf}"
+    );
+    screenshot_of(
+        &mut b,
+        s,
+        "#history-views",
+        &target_dir().join("demo-ball-history.png"),
+    );
+
+    // The overlay: the snapshot at the transition to danger on the current spectra, and
+    // its waveform in the channel's unit.
+    let picked = b.eval(
+        s,
+        r#"(() => { const p = document.getElementById("snap-pick"); const o = [...p.options].find(o => o.textContent.includes("→ danger"));
+            if (!o) return null; p.value = o.value; p.dispatchEvent(new Event("change")); return o.textContent; })()"#,
+    );
+    assert!(picked.is_string(), "a snapshot at the transition is listed");
+    let overlay = wait_for("the overlay", Duration::from_secs(10), || {
+        let o = b.eval(
+            s,
+            r#"[rotorwatch.charts.raw.overlayPoints, rotorwatch.charts.env.overlayPoints, (document.getElementById("env-overlay") || {}).textContent || "",
+                rotorwatch.charts.snapwave ? rotorwatch.charts.snapwave.points : 0, rotorwatch.charts.snapwave ? rotorwatch.charts.snapwave.u.axes[1].label : ""]"#,
+        );
+        (o[0].as_u64() > Some(100) && o[1].as_u64() > Some(100) && o[3].as_u64() > Some(1000))
+            .then_some(o)
+    });
+    assert!(
+        overlay[2]
+            .as_str()
+            .is_some_and(|l| l.contains("snapshot of") && l.contains("→ danger")),
+        "the overlay is labelled: {overlay}"
+    );
+    assert_eq!(
+        overlay[4], "acceleration, m/s²",
+        "the snapshot waveform in the channel's unit"
+    );
+    let over = json!({"overlay": "#e07a5f", "trace": "#1d3557"});
+    for id in ["raw", "env"] {
+        let px = colour_pixels(&mut b, s, id, over.clone(), 60);
+        assert!(
+            px["overlay"].as_u64() > Some(200),
+            "#{id}: the overlaid spectrum is drawn: {px}"
+        );
+    }
+    let px = colour_pixels(&mut b, s, "snapwave", over.clone(), 60);
+    assert!(
+        px["trace"].as_u64() > Some(1000),
+        "the snapshot waveform draws: {px}"
+    );
+
+    // A harmonic set by clicking the envelope spectrum's largest peak between 50 and 150 Hz
+    // (the ball's 2xBSF lines), with live updates held so that the data under the pointer
+    // stays.
+    b.eval(s, "document.getElementById('hold').click(), 1");
+    let peak = b.eval(
+        s,
+        r#"(() => { const u = rotorwatch.charts.env.u; u.over.scrollIntoView({ block: "center" });
+            let best = -1; u.data[0].forEach((f, i) => { if (f >= 50 && f <= 150 && u.data[1][i] !== null && (best < 0 || u.data[1][i] > u.data[1][best])) best = i; });
+            const r = u.over.getBoundingClientRect(), f = u.data[0][best];
+            return { hz: f, x: r.left + u.valToPos(f, "x"), y: r.top + u.valToPos(u.data[1][best], "y") + 3, bin: u.data[0][best + 1] - f }; })()"#,
+    );
+    click_at(
+        &mut b,
+        s,
+        peak["x"].as_f64().unwrap(),
+        peak["y"].as_f64().unwrap(),
+    );
+    let set = wait_for("the harmonic set", Duration::from_secs(5), || {
+        let v = b.eval(
+            s,
+            r#"[document.getElementById("set-info").textContent, rotorwatch.charts.env.labels.filter(l => /^H\d+$/.test(l.text)).map(l => l.text)]"#,
+        );
+        v[0].as_str()?.starts_with("harmonic set on").then_some(v)
+    });
+    let set_hz = b.eval(s, "page.st.set");
+    let hz = peak["hz"].as_f64().unwrap();
+    assert!(
+        (set_hz.as_f64().unwrap() - hz).abs() <= 1.01 * peak["bin"].as_f64().unwrap(),
+        "the set is on the clicked peak {peak}: {set_hz} ({set})"
+    );
+    assert!(
+        set[1]
+            .as_array()
+            .is_some_and(|l| l.len() >= 3 && l[0] == "H1"),
+        "the set's cursors are labelled H1, H2, …: {set}"
+    );
+    for id in ["raw", "env"] {
+        let px = colour_pixels(&mut b, s, id, json!({"set": "#d0368a"}), 12);
+        assert!(
+            px["set"].as_u64() > Some(300),
+            "#{id}: the harmonic set's cursors are drawn: {px}"
+        );
+    }
+    b.screenshot(s, &target_dir().join("demo-ball-overlay-set.png"));
+
     // The one expected failure is the refused acknowledgement.
     let errors: Vec<String> = b
         .errors()
@@ -642,4 +888,176 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
     );
     drop(b);
     drop(demo);
+}
+
+/// `rotorwatch serve` of a replayed FEMTO run: the viewer shows its condition history on
+/// the recording's own clock (December 2010), not the browser's.
+#[test]
+fn viewer_shows_a_replayed_history_on_its_own_clock() {
+    let Some(run) = common::data("femto/Bearing1_1") else {
+        return;
+    };
+    let Some(chromium) = tool("chromium") else {
+        return;
+    };
+    let t0 = Instant::now();
+    let tmp = tempfile::tempdir().expect("a temporary directory");
+    let out = tmp.path().join("replay");
+    let o = Command::new(stack::BIN)
+        .args(["replay", "-q", "--out"])
+        .arg(&out)
+        .arg(&run)
+        .output()
+        .expect("rotorwatch replay runs");
+    assert!(
+        o.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // The replay's configuration on a stream of this test's own. Nothing publishes on
+    // it: a stream gone stale raises a sensor fault dated now, years after the recording,
+    // and the history's retention, counted from its newest row, would then delete the
+    // recording; the longest stale time keeps the served history as the replay wrote it.
+    let stream = stack::unique("viewer-replay");
+    let config = std::fs::read_to_string(out.join("config.toml")).expect("the replay's config");
+    let config: String = config
+        .lines()
+        .map(|l| match l.split_once(" = ") {
+            Some(("name" | "stream", "\"replay\"")) => {
+                format!("{} = \"{stream}\"", l.split_once(" = ").unwrap().0)
+            }
+            Some(("stale_after_ms", _)) => "stale_after_ms = 86400000".to_string(),
+            _ => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(
+        config.contains(&format!("stream = \"{stream}\"")),
+        "the stream renamed: {config}"
+    );
+    let config_path = out.join("serve.toml");
+    std::fs::write(&config_path, config).expect("the served config");
+    let port = stack::free_port();
+    let log = tmp.path().join("serve.log");
+    let mut child = Command::new(stack::BIN)
+        .args(["serve", "--config"])
+        .arg(&config_path)
+        .arg("--history")
+        .arg(out.join("history.db"))
+        .args([
+            "--bind",
+            &format!("127.0.0.1:{port}"),
+            "--no-build-signatures",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("a log file"))
+        .spawn()
+        .expect("rotorwatch serve starts");
+    struct Kill<'a>(&'a mut Child);
+    impl Drop for Kill<'_> {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let serving = Kill(&mut child);
+    wait_for("the served replay", Duration::from_secs(30), || {
+        get_json(port, "/api/v1/channels/horiz/trend")
+            .is_some_and(|(st, _)| st == 200)
+            .then_some(())
+    });
+    let (b, session) = open_page(&chromium);
+    let mut b = b;
+    let s = session.as_str();
+    navigate(&mut b, s, port, "#/channel/horiz");
+
+    // The whole life: points on the recording's clock, the ISO 20816 zones, and the
+    // transitions the replay recorded (as many as the alarm store keeps) marked.
+    let first_ms = 1_291_196_379_066.0; // 2010-12-01T09:39:39Z, the first record
+    let last_ms = 1_291_224_399_066.0; // 2010-12-01T17:26:39Z, the last
+    let t = wait_for("the trend", Duration::from_secs(20), || {
+        let t = b.eval(s, TREND_STATE);
+        (t["points"].as_u64() >= Some(100)).then_some(t)
+    });
+    assert_trend_drawn(&mut b, s, "replay", &t);
+    let (x0, x1) = (t["x"][0].as_f64().unwrap(), t["x"][1].as_f64().unwrap());
+    assert_eq!(t["x"], t["span"], "the x axis is pinned to the data: {t}");
+    assert!(
+        (x0 - first_ms).abs() < 120e3 && (x1 - last_ms).abs() < 120e3,
+        "the x axis spans the recording, {first_ms} to {last_ms} ms: {t}"
+    );
+    let alarms = get_json(port, "/api/v1/alarms/history?channel=horiz&limit=1000")
+        .expect("the alarm history")
+        .1;
+    let in_run = alarms["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|x| x["time_ms"].as_f64().is_some_and(|t| t >= x0 && t <= x1))
+        .count();
+    assert!(in_run >= 3, "the replay's transitions are served: {alarms}");
+    assert_eq!(
+        t["marks"].as_u64(),
+        Some(in_run as u64),
+        "every transition of the run is marked: {t}"
+    );
+    assert_eq!(t["drawn_marks"], t["marks"], "{t}");
+    assert!(
+        t["mark_labels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|l| l == "iso20816-velocity → danger"),
+        "the ISO 20816 rise to danger is labelled: {t}"
+    );
+    let wf = wait_for("the waterfall", Duration::from_secs(30), || {
+        let w = b.eval(s, WATERFALL_STATE);
+        (w["rows"].as_u64() >= Some(30)).then_some(w)
+    });
+    assert!(
+        wf["coloured"].as_f64().unwrap() > 0.9 * wf["area"].as_f64().unwrap(),
+        "every waterfall row is drawn: {wf}"
+    );
+    assert!(
+        wf["options"].as_u64() >= wf["rows"].as_u64(),
+        "every snapshot can be picked: {wf}"
+    );
+    b.screenshot(s, &target_dir().join("replay-horiz.png"));
+
+    // One hour: the x axis is that hour, ending with the recording.
+    b.eval(
+        s,
+        "document.querySelector('input[name=span][value=\"1 h\"]').click(), 1",
+    );
+    let h = wait_for("the last hour", Duration::from_secs(20), || {
+        let t = b.eval(s, TREND_STATE);
+        let x = t["x"].as_array()?;
+        (x[1].as_f64()? - x[0].as_f64()? == 3600e3).then_some(t)
+    });
+    assert!(
+        (h["x"][1].as_f64().unwrap() - last_ms).abs() < 120e3 && h["points"].as_u64() > Some(10),
+        "the last hour of the recording: {h}"
+    );
+    screenshot_of(
+        &mut b,
+        s,
+        "#history-views",
+        &target_dir().join("replay-horiz-last-hour.png"),
+    );
+
+    let errors = b.errors();
+    assert!(errors.is_empty(), "console errors:\n{}", errors.join("\n"));
+    eprintln!(
+        "replayed history: {} trend points from {} to {} ms, {} transitions marked, {} waterfall rows of {} snapshots; done after {:.1?}",
+        t["points"],
+        x0,
+        x1,
+        t["marks"],
+        wf["rows"],
+        wf["options"],
+        t0.elapsed()
+    );
+    drop(b);
+    drop(serving);
 }

@@ -915,9 +915,9 @@ fn viewer_shows_a_replayed_history_on_its_own_clock() {
         String::from_utf8_lossy(&o.stderr)
     );
     // The replay's configuration on a stream of this test's own. Nothing publishes on
-    // it: a stream gone stale raises a sensor fault dated now, years after the recording,
-    // and the history's retention, counted from its newest row, would then delete the
-    // recording; the longest stale time keeps the served history as the replay wrote it.
+    // it, so it goes stale and raises a sensor fault dated now, years after the
+    // recording, with the retention running every second: the served history and the
+    // replay's transitions must survive that (they age from their own newest rows).
     let stream = stack::unique("viewer-replay");
     let config = std::fs::read_to_string(out.join("config.toml")).expect("the replay's config");
     let config: String = config
@@ -926,7 +926,9 @@ fn viewer_shows_a_replayed_history_on_its_own_clock() {
             Some(("name" | "stream", "\"replay\"")) => {
                 format!("{} = \"{stream}\"", l.split_once(" = ").unwrap().0)
             }
-            Some(("stale_after_ms", _)) => "stale_after_ms = 86400000".to_string(),
+            Some(("stale_after_ms", _)) => "stale_after_ms = 500".to_string(),
+            Some(("burst_period_s", _)) => "burst_period_s = 1.0".to_string(),
+            Some(("retention_every_s", _)) => "retention_every_s = 1.0".to_string(),
             _ => l.to_string(),
         })
         .collect::<Vec<_>>()
@@ -967,6 +969,19 @@ fn viewer_shows_a_replayed_history_on_its_own_clock() {
             .is_some_and(|(st, _)| st == 200)
             .then_some(())
     });
+    // A stream that never delivered is a sensor fault after the engine's grace of 60 s.
+    wait_for(
+        "the stale stream's sensor fault",
+        Duration::from_secs(120),
+        || {
+            get_json(port, "/api/v1/alarms")
+                .and_then(|(_, a)| a["alarms"].as_array().cloned())
+                .is_some_and(|a| a.iter().any(|x| x["level"] == "sensor_fault"))
+                .then_some(())
+        },
+    );
+    // Retention passes after the fault (one a second).
+    std::thread::sleep(Duration::from_secs(3));
     let (b, session) = open_page(&chromium);
     let mut b = b;
     let s = session.as_str();

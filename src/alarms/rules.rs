@@ -1000,10 +1000,27 @@ pub struct EarlyWarning {
     learnt: Vec<Vec<f64>>,
     /// Records learnt.
     pub learnt_records: u32,
-    /// Per indicator, median and robust σ, once learnt.
-    pub reference: Vec<(f64, f64)>,
-    /// The last records: time (ms), exceeded, read danger.
-    recent: std::collections::VecDeque<(i64, bool, bool)>,
+    /// Per indicator, its learnt baseline.
+    pub reference: Vec<RobustBaseline>,
+    /// The last records.
+    recent: std::collections::VecDeque<RecentRecord>,
+}
+
+/// The baseline of one indicator, learnt by an early-warning rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustBaseline {
+    /// The median of the values learnt.
+    pub median: f64,
+    /// Their robust σ, at least the indicator's spread floor.
+    pub sigma: f64,
+}
+
+/// One record as an early-warning rule remembers it for its persistence test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RecentRecord {
+    time_ms: i64,
+    exceeded: bool,
+    danger: bool,
 }
 
 impl EarlyWarning {
@@ -1056,8 +1073,11 @@ impl EarlyWarning {
                     .iter()
                     .zip(indicators)
                     .map(|(v, i)| {
-                        let (med, sigma) = robust_spread(v);
-                        (med, sigma.max(i.spread_floor(med, o.samples)))
+                        let (median, sigma) = robust_spread(v);
+                        RobustBaseline {
+                            median,
+                            sigma: sigma.max(i.spread_floor(median, o.samples)),
+                        }
                     })
                     .collect();
                 self.learnt = Vec::new();
@@ -1067,7 +1087,7 @@ impl EarlyWarning {
         let mut z_max = f64::NEG_INFINITY;
         let mut danger = false;
         let mut level_seen = false;
-        for (i, &(med, sigma)) in indicators.iter().zip(&self.reference) {
+        for (i, &RobustBaseline { median: med, sigma }) in indicators.iter().zip(&self.reference) {
             let x = i.of(o);
             if !x.is_finite() || !med.is_finite() {
                 continue;
@@ -1081,17 +1101,20 @@ impl EarlyWarning {
         }
         let exceeded = z_max >= z_alert;
         let n = n.max(1) as usize;
-        self.recent
-            .push_back((o.time_ms, exceeded, danger && exceeded));
+        self.recent.push_back(RecentRecord {
+            time_ms: o.time_ms,
+            exceeded,
+            danger: danger && exceeded,
+        });
         while self.recent.len() > n {
             self.recent.pop_front();
         }
         let oldest = o.time_ms - (max_age_s * 1e3) as i64;
-        let live = self.recent.iter().filter(|r| r.0 >= oldest);
+        let live = self.recent.iter().filter(|r| r.time_ms >= oldest);
         let (mut alerts, mut dangers) = (0u32, 0u32);
         for r in live {
-            alerts += u32::from(r.1);
-            dangers += u32::from(r.2);
+            alerts += u32::from(r.exceeded);
+            dangers += u32::from(r.danger);
         }
         let level = if dangers >= m.max(1) {
             Level::Danger
@@ -1104,7 +1127,7 @@ impl EarlyWarning {
     }
 }
 
-/// The state of a trend rule ([`RuleKind::Trend`]): the recent (time, ln value) points.
+/// The state of a trend rule ([`RuleKind::Trend`]): the recent points.
 ///
 /// **What it does.** It fits a straight line to the logarithm of the indicator against
 /// the records' own times over the last `window_s` seconds (least squares), and reads
@@ -1131,7 +1154,16 @@ impl EarlyWarning {
 /// window every half second would otherwise keep thousands per channel).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrendState {
-    points: std::collections::VecDeque<(f64, f64)>,
+    points: std::collections::VecDeque<TrendPoint>,
+}
+
+/// One point of a trend fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TrendPoint {
+    /// The record's time, seconds.
+    t_s: f64,
+    /// The logarithm of the indicator's value.
+    ln_value: f64,
 }
 
 impl TrendState {
@@ -1164,11 +1196,14 @@ impl TrendState {
         let t = time_ms as f64 / 1e3;
         if value.is_finite() && value > 0.0 {
             let spacing = window_s / Self::MAX_POINTS as f64;
-            if self.points.back().is_none_or(|p| t - p.0 >= spacing) {
-                self.points.push_back((t, value.ln()));
+            if self.points.back().is_none_or(|p| t - p.t_s >= spacing) {
+                self.points.push_back(TrendPoint {
+                    t_s: t,
+                    ln_value: value.ln(),
+                });
             }
         }
-        while self.points.front().is_some_and(|p| p.0 < t - window_s) {
+        while self.points.front().is_some_and(|p| p.t_s < t - window_s) {
             self.points.pop_front();
         }
         while self.points.len() > Self::MAX_POINTS {
@@ -1176,23 +1211,22 @@ impl TrendState {
         }
         let n = self.points.len();
         let span = match (self.points.front(), self.points.back()) {
-            (Some(a), Some(b)) => b.0 - a.0,
+            (Some(a), Some(b)) => b.t_s - a.t_s,
             _ => 0.0,
         };
         if n < (min_records.max(3) as usize) || span < 0.5 * window_s {
             return (Level::Ok, f64::NAN);
         }
         let nf = n as f64;
-        let t0 = self.points.back().map_or(0.0, |p| p.0);
-        let (mt, my) = self
-            .points
-            .iter()
-            .fold((0.0, 0.0), |(a, b), p| (a + (p.0 - t0) / nf, b + p.1 / nf));
+        let t0 = self.points.back().map_or(0.0, |p| p.t_s);
+        let (mt, my) = self.points.iter().fold((0.0, 0.0), |(a, b), p| {
+            (a + (p.t_s - t0) / nf, b + p.ln_value / nf)
+        });
         let (mut sxx, mut sxy) = (0.0, 0.0);
         for p in &self.points {
-            let dt = p.0 - t0 - mt;
+            let dt = p.t_s - t0 - mt;
             sxx += dt * dt;
-            sxy += dt * (p.1 - my);
+            sxy += dt * (p.ln_value - my);
         }
         if sxx <= 0.0 {
             return (Level::Ok, f64::NAN);
@@ -1202,7 +1236,7 @@ impl TrendState {
             .points
             .iter()
             .map(|p| {
-                let r = p.1 - my - b * (p.0 - t0 - mt);
+                let r = p.ln_value - my - b * (p.t_s - t0 - mt);
                 r * r
             })
             .sum();

@@ -135,8 +135,8 @@ pub struct Channel {
     analysed_end: AtomicU64,
     /// A window is queued or in work.
     pending: AtomicBool,
-    /// The kurtogram kept between windows, and windows since it was computed.
-    work: Mutex<(Option<Kurtogram>, u32)>,
+    /// The kurtogram kept between windows.
+    kept: Mutex<KeptKurtogram>,
     /// Where in the kurtogram's refresh cycle this channel starts: the channels refresh
     /// in different hops, so that no hop carries every channel's kurtogram at once.
     kurtogram_phase: u32,
@@ -560,7 +560,7 @@ pub fn channels_of(
             next_due: AtomicU64::new(window as u64 + phase),
             analysed_end: AtomicU64::new(0),
             pending: AtomicBool::new(false),
-            work: Mutex::new((None, 0)),
+            kept: Mutex::new(KeptKurtogram::default()),
             kurtogram_phase: channels.len() as u32,
             kurtogram_deferred: AtomicU64::new(0),
             burst: cfg
@@ -944,6 +944,15 @@ pub struct Block {
     pub started: Instant,
 }
 
+/// The kurtogram a channel keeps between windows (see [`kurtogram_plan`]).
+#[derive(Debug, Default)]
+struct KeptKurtogram {
+    /// The last kurtogram computed, `None` before the first.
+    kurtogram: Option<Kurtogram>,
+    /// Windows analysed since it was computed.
+    age_windows: u32,
+}
+
 /// The analysis of one window of one channel, as every analysis thread of the daemon
 /// makes it and as `rotorwatch replay` makes it: the speed by the channel's source, the
 /// kurtogram kept between windows, the verdict, the signature match, and the report
@@ -1005,12 +1014,15 @@ impl WindowAnalysis {
             ),
         };
         self.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
-        let mut work = c.work.lock().unwrap_or_else(|p| p.into_inner());
+        let mut kept = c.kept.lock().unwrap_or_else(|p| p.into_inner());
         let late = block
             .arrived_ns
             .is_some_and(|a| monotonic_ns().saturating_sub(a) > LATE_NS);
-        let plan = kurtogram_plan(work.1, self.kurtogram_every, late);
-        let reuse = work.0.as_ref().filter(|_| plan != KurtogramPlan::Refresh);
+        let plan = kurtogram_plan(kept.age_windows, self.kurtogram_every, late);
+        let reuse = kept
+            .kurtogram
+            .as_ref()
+            .filter(|_| plan != KurtogramPlan::Refresh);
         let reused = reuse.is_some();
         if reused && plan == KurtogramPlan::Defer {
             c.kurtogram_deferred.fetch_add(1, Ordering::Relaxed);
@@ -1022,19 +1034,22 @@ impl WindowAnalysis {
             .analyzer
             .analyze_consuming(buf, fs, speed, &c.bearing, reuse);
         if reused {
-            work.1 += 1;
+            kept.age_windows += 1;
         } else {
             // The first kurtogram of a channel is kept for a share of the cycle that
             // depends on the channel, the later ones for the whole cycle: refreshes are
             // spread evenly over the hops (a kurtogram window costs about three others).
-            let age = if work.0.is_none() {
+            let age = if kept.kurtogram.is_none() {
                 1 + c.kurtogram_phase % self.kurtogram_every
             } else {
                 1
             };
-            *work = (r.kurtogram.clone(), age);
+            *kept = KeptKurtogram {
+                kurtogram: r.kurtogram.clone(),
+                age_windows: age,
+            };
         }
-        drop(work);
+        drop(kept);
         let source = if r.nominal_speed_used {
             "nominal"
         } else {

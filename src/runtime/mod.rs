@@ -68,15 +68,16 @@ pub struct ServeOptions {
     pub build_signatures: bool,
 }
 
-/// Metrics, the alarm engine, and a log line per verdict change.
-struct VerdictLog {
+/// Where each channel report goes: the metrics, the alarm engine, and a log line per
+/// verdict change.
+struct ReportFanout {
     metrics: Arc<Metrics>,
     engine: std::sync::OnceLock<EngineSink>,
     last: Vec<std::sync::Mutex<Option<crate::diagnosis::FaultClass>>>,
     index: std::collections::HashMap<String, usize>,
 }
 
-impl ReportSink for VerdictLog {
+impl ReportSink for ReportFanout {
     fn report(&self, c: &Channel, latest: &Arc<Latest>) {
         self.metrics.report(c, latest);
         if let Some(e) = self.engine.get() {
@@ -100,34 +101,50 @@ impl ReportSink for VerdictLog {
     }
 }
 
+/// The counters of one stream that [`watch_streams`] logs when they move.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct StreamCounters {
+    stale_events: u64,
+    recoveries: u64,
+    gaps: u64,
+    rejected: u64,
+    restarts: u64,
+}
+
+impl StreamCounters {
+    fn of(st: &IngestStats) -> StreamCounters {
+        StreamCounters {
+            stale_events: st.stale_events.load(Ordering::Relaxed),
+            recoveries: st.recoveries.load(Ordering::Relaxed),
+            gaps: st.gaps.load(Ordering::Relaxed),
+            rejected: st.rejected.iter().map(|a| a.load(Ordering::Relaxed)).sum(),
+            restarts: st.restarts.load(Ordering::Relaxed),
+        }
+    }
+}
+
 /// Watches the streams' counters and logs what changed: stale, recovered, gaps, rejects.
-fn watch_streams(streams: &[StreamHandle], seen: &mut Vec<[u64; 5]>) {
+fn watch_streams(streams: &[StreamHandle], seen: &mut Vec<StreamCounters>) {
     if seen.len() != streams.len() {
-        *seen = vec![[0; 5]; streams.len()];
+        *seen = vec![StreamCounters::default(); streams.len()];
     }
     for (s, last) in streams.iter().zip(seen.iter_mut()) {
         let st: &IngestStats = &s.stats;
-        let now = [
-            st.stale_events.load(Ordering::Relaxed),
-            st.recoveries.load(Ordering::Relaxed),
-            st.gaps.load(Ordering::Relaxed),
-            st.rejected.iter().map(|a| a.load(Ordering::Relaxed)).sum(),
-            st.restarts.load(Ordering::Relaxed),
-        ];
-        if now[0] > last[0] {
+        let now = StreamCounters::of(st);
+        if now.stale_events > last.stale_events {
             warn!(stream = %s.name, "stream stale: no good frame within its stale time");
         }
-        if now[1] > last[1] {
+        if now.recoveries > last.recoveries {
             info!(stream = %s.name, "stream recovered");
         }
-        if now[2] > last[2] {
-            warn!(stream = %s.name, gaps = now[2] - last[2], missed_total = st.missed_frames.load(Ordering::Relaxed), "sequence gaps");
+        if now.gaps > last.gaps {
+            warn!(stream = %s.name, gaps = now.gaps - last.gaps, missed_total = st.missed_frames.load(Ordering::Relaxed), "sequence gaps");
         }
-        if now[3] > last[3] {
+        if now.rejected > last.rejected {
             let snap = st.snapshot(&s.name);
-            warn!(stream = %s.name, rejected = now[3] - last[3], by_reason = ?snap.rejected, "frames rejected (malformed, or from a second publisher)");
+            warn!(stream = %s.name, rejected = now.rejected - last.rejected, by_reason = ?snap.rejected, "frames rejected (malformed, or from a second publisher)");
         }
-        if now[4] > last[4] {
+        if now.restarts > last.restarts {
             info!(stream = %s.name, "publisher restarted");
         }
         *last = now;
@@ -248,7 +265,7 @@ pub fn run(
     info!(database = %db.display(), webhooks = webhooks.len(), alertmanager = alertmanager.is_some(), "alarm store open");
 
     let metrics = Arc::new(Metrics::new());
-    let sink = Arc::new(VerdictLog {
+    let sink = Arc::new(ReportFanout {
         metrics: metrics.clone(),
         engine: std::sync::OnceLock::new(),
         last: cfg.channels.iter().map(|_| Default::default()).collect(),

@@ -33,7 +33,7 @@ fn essentials(r: &Report) -> String {
         r.line_threshold,
         band.map_or("none".into(), |b| format!("{:.0}-{:.0}", b.lo_hz, b.hi_hz)),
         r.stats.kurtosis,
-        r.velocity_rms,
+        r.velocity_rms_unit_s,
         threshold,
         evidence
             .iter()

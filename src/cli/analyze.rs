@@ -737,7 +737,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
         st.peak,
         st.crest,
         st.kurtosis,
-        r.velocity_rms * p.to_mps2 * 1e3,
+        r.velocity_rms_unit_s * p.to_mps2 * 1e3,
         if st.clipped > 0 {
             format!("  CLIPPED: {} samples at the extreme", st.clipped)
         } else {

@@ -84,8 +84,9 @@ pub struct Report {
     pub frequencies: DefectFrequencies,
     /// Time statistics of the block (in its unit).
     pub stats: TimeStats,
-    /// Velocity RMS over the ISO band, in the block's unit times seconds.
-    pub velocity_rms: f64,
+    /// Velocity RMS over the ISO band, in the block's unit times seconds (m/s for a block
+    /// in m/s²).
+    pub velocity_rms_unit_s: f64,
     /// The kurtogram (absent when a fixed band was used or the block had no signal).
     pub kurtogram: Option<Kurtogram>,
     /// The candidate bands, each with its lines and class evidence.
@@ -243,7 +244,7 @@ impl Analyzer {
             nominal_speed_used: false,
             frequencies: bearing.orders().at(nominal),
             stats,
-            velocity_rms: 0.0,
+            velocity_rms_unit_s: 0.0,
             kurtogram: None,
             bands: Vec::new(),
             chosen: None,
@@ -301,7 +302,7 @@ impl Analyzer {
             report.frequencies = bearing.orders().at(report.shaft_hz);
         }
         let frequencies = report.frequencies;
-        report.velocity_rms = white.velocity_rms(self.settings.velocity_band_hz);
+        report.velocity_rms_unit_s = white.velocity_rms(self.settings.velocity_band_hz);
         report.raw_ftf_evidence = raw_line_evidence(
             &white.raw_power,
             white.df_hz(),

@@ -64,7 +64,7 @@ pub struct Metrics {
     accel_peak: GaugeVec,
     crest: GaugeVec,
     kurtosis: GaugeVec,
-    velocity_rms: GaugeVec,
+    velocity_rms_mps: GaugeVec,
     shaft_speed: GaugeVec,
     verdict: IntGaugeVec,
     verdict_score: GaugeVec,
@@ -112,7 +112,7 @@ struct ChannelSeries {
     accel_peak: prometheus::Gauge,
     crest: prometheus::Gauge,
     kurtosis: prometheus::Gauge,
-    velocity_rms: prometheus::Gauge,
+    velocity_rms_mps: prometheus::Gauge,
     shaft_speed: prometheus::Gauge,
     verdict_score: prometheus::Gauge,
     last_report: prometheus::Gauge,
@@ -201,7 +201,7 @@ impl Metrics {
                 "Kurtosis of the latest window (3 for Gaussian noise).",
                 &CH,
             ),
-            velocity_rms: gauge(
+            velocity_rms_mps: gauge(
                 &r,
                 "rotorwatch_velocity_rms_meters_per_second",
                 "Velocity RMS over 10-1000 Hz (ISO 20816 band) of the latest window.",
@@ -678,7 +678,7 @@ impl Metrics {
             accel_peak: self.accel_peak.with_label_values(&l),
             crest: self.crest.with_label_values(&l),
             kurtosis: self.kurtosis.with_label_values(&l),
-            velocity_rms: self.velocity_rms.with_label_values(&l),
+            velocity_rms_mps: self.velocity_rms_mps.with_label_values(&l),
             shaft_speed: self.shaft_speed.with_label_values(&l),
             verdict_score: self.verdict_score.with_label_values(&l),
             last_report: self.last_report.with_label_values(&l),
@@ -718,7 +718,7 @@ impl ReportSink for Metrics {
         s.accel_peak.set(r.stats.peak_mps2);
         s.crest.set(r.stats.crest_factor);
         s.kurtosis.set(r.stats.kurtosis);
-        s.velocity_rms.set(r.stats.velocity_rms_mps);
+        s.velocity_rms_mps.set(r.stats.velocity_rms_mps);
         s.shaft_speed.set(r.shaft_hz);
         s.verdict_score.set(r.verdict.score);
         s.last_report.set(r.time_unix_ms as f64 / 1e3);

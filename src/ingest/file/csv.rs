@@ -1,10 +1,15 @@
-//! Delimited-text recordings (CSV and the like), read and written by hand.
+//! Delimited-text recordings (CSV and the like), read with the `csv` crate and written by
+//! hand.
 //!
 //! Role: read one-column-per-channel text files into a [`Recording`], and write them.
 //!
 //! * Separators: comma, semicolon, tab or runs of whitespace, detected from the first
-//!   line (a semicolon or tab file may use a decimal comma). Blank lines and lines starting
-//!   with `#` are skipped.
+//!   line (a semicolon or tab file may use a decimal comma). Cells may be quoted as RFC 4180
+//!   says, a quoted cell holding the separator. Blank lines and lines starting with `#` are
+//!   skipped.
+//! * The file is read as a stream: memory holds the columns, one line and a buffer, never
+//!   the whole text; every line's length and the file's size are bounded by
+//!   [`ReadLimits`](super::ReadLimits).
 //! * A first row that does not parse as numbers is a header giving the channel names;
 //!   otherwise channels are `ch0`, `ch1`…
 //! * A first column named `time_s` or `time` is a time axis: the sample rate is derived
@@ -20,47 +25,43 @@
 
 use super::wav::{WriteError, WriteErrorKind};
 use super::{Channel, Format, ReadError, ReadErrorKind, Recording, Sourced};
-use std::io::Write;
+use std::io::{BufRead, Read, Write};
 use std::path::Path;
 
 /// How the cells of a line are separated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Sep {
-    Char(char),
+    Byte(u8),
     Whitespace,
 }
 
 impl Sep {
-    /// Semicolon, then tab, then comma, else whitespace: a semicolon or tab file may use
-    /// commas as decimal marks.
+    /// Semicolon, then tab, then comma, else whitespace, outside quoted cells: a semicolon
+    /// or tab file may use commas as decimal marks.
     fn detect(line: &str) -> Sep {
+        let mut quoted = false;
+        let line: String = line
+            .chars()
+            .filter(|&c| {
+                if c == '"' {
+                    quoted = !quoted;
+                }
+                !quoted && c != '"'
+            })
+            .collect();
         if line.contains(';') {
-            Sep::Char(';')
+            Sep::Byte(b';')
         } else if line.contains('\t') {
-            Sep::Char('\t')
+            Sep::Byte(b'\t')
         } else if line.contains(',') {
-            Sep::Char(',')
+            Sep::Byte(b',')
         } else {
             Sep::Whitespace
         }
     }
 
     fn decimal_comma(self) -> bool {
-        matches!(self, Sep::Char(';') | Sep::Char('\t'))
-    }
-
-    /// The cells of `line`, trimmed and unquoted. A separator ending the line does not
-    /// start an extra cell.
-    fn split<'a>(self, line: &'a str, out: &mut Vec<&'a str>) {
-        out.clear();
-        match self {
-            Sep::Whitespace => out.extend(line.split_whitespace().map(unquote)),
-            Sep::Char(c) => {
-                let line = line.trim_end();
-                let line = line.strip_suffix(c).unwrap_or(line);
-                out.extend(line.split(c).map(|s| unquote(s.trim())));
-            }
-        }
+        matches!(self, Sep::Byte(b';') | Sep::Byte(b'\t'))
     }
 }
 
@@ -119,27 +120,135 @@ pub const MAX_COLUMNS: usize = 4096;
 /// limits.
 pub fn read_within(path: &Path, limits: &super::ReadLimits) -> Result<Recording, ReadError> {
     let err = |kind| ReadError::new(path, kind);
-    let bytes = limits.read_file(path).map_err(err)?;
-    // Every line's length first, before any cell is split: a line of millions of cells
-    // would otherwise become millions of columns.
-    let mut no = 0usize;
-    for line in bytes.split(|&b| b == b'\n') {
-        no += 1;
-        if line.len() > limits.max_line_bytes {
-            return Err(err(ReadErrorKind::TooLarge(format!(
-                "line {no} is {} bytes long, more than the limit of {} bytes per line",
-                line.len(),
-                limits.max_line_bytes
-            ))));
+    let file = std::fs::File::open(path).map_err(|e| err(e.into()))?;
+    let len = file.metadata().map_err(|e| err(e.into()))?.len();
+    if len > limits.max_bytes as u64 {
+        return Err(err(ReadErrorKind::TooLarge(format!(
+            "the file is {len} bytes, more than the limit of {} ({} sets it in MiB)",
+            limits.max_bytes,
+            super::MAX_MB_ENV
+        ))));
+    }
+    let table = read_table(Bounded::new(file, limits)).map_err(err)?;
+    build(path, table).map_err(err)
+}
+
+/// A limit of [`Bounded`] that the input went beyond, carried through the readers above
+/// it as the source of an I/O error.
+#[derive(Debug)]
+struct LimitExceeded(String);
+
+impl std::fmt::Display for LimitExceeded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LimitExceeded {}
+
+/// A reader that fails once the input passes the file limit or a line passes the line
+/// limit, before any parser above it has buffered the line: a line of millions of cells
+/// never becomes millions of cells. An overlong line is counted to its end (without being
+/// kept) so that the error says how long it is.
+struct Bounded<R> {
+    inner: R,
+    max_bytes: usize,
+    max_line_bytes: usize,
+    total: usize,
+    /// The current line, 1-based, and its bytes so far.
+    line_no: usize,
+    line_len: usize,
+    failed: Option<String>,
+}
+
+impl<R: Read> Bounded<R> {
+    fn new(inner: R, limits: &super::ReadLimits) -> Bounded<R> {
+        Bounded {
+            inner,
+            max_bytes: limits.max_bytes,
+            max_line_bytes: limits.max_line_bytes,
+            total: 0,
+            line_no: 1,
+            line_len: 0,
+            failed: None,
         }
     }
-    let text = std::str::from_utf8(&bytes).map_err(|e| {
-        err(ReadErrorKind::Corrupt(format!(
-            "not UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        )))
-    })?;
-    parse(path, text).map_err(err)
+
+    fn fail(&mut self, message: String) -> std::io::Error {
+        self.failed = Some(message.clone());
+        std::io::Error::other(LimitExceeded(message))
+    }
+
+    /// The bytes of an overlong line still unread, up to its end or the file limit.
+    fn rest_of_line(&mut self) -> std::io::Result<usize> {
+        let mut len = 0;
+        let mut chunk = vec![0u8; 1 << 16];
+        loop {
+            let n = self.inner.read(&mut chunk)?;
+            self.total += n;
+            if n == 0 || self.total > self.max_bytes {
+                return Ok(len);
+            }
+            match chunk[..n].iter().position(|&b| b == b'\n') {
+                Some(end) => return Ok(len + end),
+                None => len += n,
+            }
+        }
+    }
+}
+
+impl<R: Read> Read for Bounded<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if let Some(m) = &self.failed {
+            return Err(std::io::Error::other(LimitExceeded(m.clone())));
+        }
+        let n = self.inner.read(buf)?;
+        self.total += n;
+        if self.total > self.max_bytes {
+            let m = format!(
+                "the file grew beyond the limit of {} bytes while read",
+                self.max_bytes
+            );
+            return Err(self.fail(m));
+        }
+        let mut rest = &buf[..n];
+        while !rest.is_empty() {
+            let (piece, newline) = match rest.iter().position(|&b| b == b'\n') {
+                Some(i) => (&rest[..i], true),
+                None => (rest, false),
+            };
+            if self.line_len + piece.len() > self.max_line_bytes {
+                let more = if newline { 0 } else { self.rest_of_line()? };
+                let m = format!(
+                    "line {} is {} bytes long, more than the limit of {} bytes per line",
+                    self.line_no,
+                    self.line_len + piece.len() + more,
+                    self.max_line_bytes
+                );
+                return Err(self.fail(m));
+            }
+            if newline {
+                self.line_no += 1;
+                self.line_len = 0;
+                rest = &rest[piece.len() + 1..];
+            } else {
+                self.line_len += piece.len();
+                rest = &[];
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// The error of a failed read: the limit passed, or the I/O error.
+fn io_kind(e: std::io::Error) -> ReadErrorKind {
+    if let Some(LimitExceeded(m)) = e.get_ref().and_then(|s| s.downcast_ref::<LimitExceeded>()) {
+        return ReadErrorKind::TooLarge(m.clone());
+    }
+    if e.kind() == std::io::ErrorKind::InvalidData {
+        return ReadErrorKind::Corrupt("not UTF-8 text".into());
+    }
+    ReadErrorKind::Io(e)
 }
 
 /// The table in a text file.
@@ -150,64 +259,69 @@ struct Table {
     columns: Vec<Vec<f64>>,
 }
 
-/// Splits `text` into header and numeric columns.
-fn parse_table(text: &str) -> Result<Table, ReadErrorKind> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l))
-        .filter(|(_, l)| {
-            let t = l.trim();
-            !t.is_empty() && !t.starts_with('#')
-        });
-    let Some((first_no, first)) = lines.next() else {
-        return Err(ReadErrorKind::NoSignal(
-            "the file holds no data rows".into(),
-        ));
-    };
-    let sep = Sep::detect(first);
-    let dc = sep.decimal_comma();
-    let mut cells = Vec::new();
-    sep.split(first, &mut cells);
-    let ncols = cells.len();
-    if ncols > MAX_COLUMNS {
-        return Err(ReadErrorKind::TooLarge(format!(
-            "line {first_no} has {ncols} columns, more than the {MAX_COLUMNS} a table may have"
-        )));
-    }
-    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); ncols];
-    let header = if cells.iter().all(|c| parse_num(c, dc).is_some()) {
-        for (col, c) in columns.iter_mut().zip(&cells) {
-            col.push(parse_num(c, dc).unwrap_or(f64::NAN));
+/// A line to skip: blank, or a comment.
+fn skipped(line: &str) -> bool {
+    let t = line.trim();
+    t.is_empty() || t.starts_with('#')
+}
+
+/// The table being filled row by row.
+struct TableBuilder {
+    first_no: usize,
+    decimal_comma: bool,
+    header: Option<Vec<String>>,
+    columns: Vec<Vec<f64>>,
+}
+
+impl TableBuilder {
+    /// A table whose first row, on line `first_no`, holds `cells`: a header when they do
+    /// not all read as numbers.
+    fn start(first_no: usize, cells: &[&str], decimal_comma: bool) -> Result<Self, ReadErrorKind> {
+        let ncols = cells.len();
+        if ncols > MAX_COLUMNS {
+            return Err(ReadErrorKind::TooLarge(format!(
+                "line {first_no} has {ncols} columns, more than the {MAX_COLUMNS} a table may have"
+            )));
         }
-        None
-    } else {
-        Some(
-            cells
-                .iter()
-                .enumerate()
-                .map(|(i, c)| {
-                    if c.is_empty() {
-                        format!("ch{i}")
-                    } else {
-                        (*c).to_string()
-                    }
-                })
-                .collect(),
-        )
-    };
-    for (no, line) in lines {
-        sep.split(line, &mut cells);
+        let mut t = TableBuilder {
+            first_no,
+            decimal_comma,
+            header: None,
+            columns: vec![Vec::new(); ncols],
+        };
+        if cells.iter().all(|c| parse_num(c, decimal_comma).is_some()) {
+            t.row(first_no, cells)?;
+        } else {
+            t.header = Some(
+                cells
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| {
+                        if c.is_empty() {
+                            format!("ch{i}")
+                        } else {
+                            (*c).to_string()
+                        }
+                    })
+                    .collect(),
+            );
+        }
+        Ok(t)
+    }
+
+    /// Adds the row of line `no`.
+    fn row(&mut self, no: usize, cells: &[&str]) -> Result<(), ReadErrorKind> {
+        let ncols = self.columns.len();
         if cells.len() != ncols {
             let n = cells.len();
             return Err(ReadErrorKind::Corrupt(format!(
-                "line {no} has {n} column{}, but line {first_no} has {ncols}",
-                if n == 1 { "" } else { "s" }
+                "line {no} has {n} column{}, but line {} has {ncols}",
+                if n == 1 { "" } else { "s" },
+                self.first_no
             )));
         }
-        for (j, (col, c)) in columns.iter_mut().zip(&cells).enumerate() {
-            let Some(x) = parse_num(c, dc) else {
+        for (j, (col, c)) in self.columns.iter_mut().zip(cells).enumerate() {
+            let Some(x) = parse_num(c, self.decimal_comma) else {
                 return Err(ReadErrorKind::Corrupt(format!(
                     "line {no}, column {}: {} is not a number",
                     j + 1,
@@ -216,13 +330,185 @@ fn parse_table(text: &str) -> Result<Table, ReadErrorKind> {
             };
             col.push(x);
         }
+        Ok(())
     }
-    if columns.first().is_none_or(Vec::is_empty) {
-        return Err(ReadErrorKind::NoSignal(
-            "the file holds a header row but no data rows".into(),
-        ));
+
+    fn finish(self) -> Result<Table, ReadErrorKind> {
+        if self.columns.first().is_none_or(Vec::is_empty) {
+            return Err(ReadErrorKind::NoSignal(
+                "the file holds a header row but no data rows".into(),
+            ));
+        }
+        Ok(Table {
+            header: self.header,
+            columns: self.columns,
+        })
     }
-    Ok(Table { header, columns })
+}
+
+/// The cells of a record, trimmed and unquoted; a separator ending the line does not
+/// start an extra cell.
+fn cells_of<'a>(fields: impl Iterator<Item = &'a str>, out: &mut Vec<&'a str>) {
+    out.clear();
+    out.extend(fields.map(|f| unquote(f.trim())));
+    if out.len() > 1 && out.last().is_some_and(|c| c.is_empty()) {
+        out.pop();
+    }
+}
+
+/// Reads the header and numeric columns from `input`: the first data line by hand (for
+/// the separator), then whitespace-separated lines by hand or delimited records with the
+/// `csv` crate.
+fn read_table(input: impl Read) -> Result<Table, ReadErrorKind> {
+    let mut input = std::io::BufReader::new(input);
+    let mut first = String::new();
+    let mut first_no = 0usize;
+    loop {
+        first.clear();
+        if input.read_line(&mut first).map_err(io_kind)? == 0 {
+            return Err(ReadErrorKind::NoSignal(
+                "the file holds no data rows".into(),
+            ));
+        }
+        first_no += 1;
+        if first_no == 1 && first.starts_with('\u{feff}') {
+            first.drain(..'\u{feff}'.len_utf8());
+        }
+        if !skipped(&first) {
+            break;
+        }
+    }
+    // A quoted cell of the first row may hold line breaks: the row ends where its quotes
+    // are balanced.
+    let start_no = first_no;
+    while first.matches('"').count() % 2 == 1 {
+        if input.read_line(&mut first).map_err(io_kind)? == 0 {
+            break;
+        }
+        first_no += 1;
+    }
+    let sep = Sep::detect(&first);
+    let dc = sep.decimal_comma();
+    match sep {
+        Sep::Whitespace => {
+            let mut cells = Vec::new();
+            cells_of(first.split_whitespace(), &mut cells);
+            let mut table = TableBuilder::start(start_no, &cells, dc)?;
+            let mut line = String::new();
+            let mut no = first_no;
+            loop {
+                line.clear();
+                if input.read_line(&mut line).map_err(io_kind)? == 0 {
+                    break;
+                }
+                no += 1;
+                if skipped(&line) {
+                    continue;
+                }
+                let mut cells = Vec::new();
+                cells_of(line.split_whitespace(), &mut cells);
+                table.row(no, &cells)?;
+            }
+            table.finish()
+        }
+        Sep::Byte(b) => {
+            // The parser skips blank and comment lines without counting them: the lines
+            // are counted here, from the byte offsets where its records start.
+            let newlines = LineStarts::default();
+            let mut reader = ::csv::ReaderBuilder::new()
+                .delimiter(b)
+                .has_headers(false)
+                .flexible(true)
+                .comment(Some(b'#'))
+                .from_reader(LineCounter {
+                    inner: std::io::Cursor::new(first.into_bytes()).chain(input),
+                    read: 0,
+                    newlines: newlines.clone(),
+                });
+            let mut lines = LineNumbers {
+                newlines,
+                line: start_no,
+            };
+            let mut record = ::csv::StringRecord::new();
+            let mut table: Option<TableBuilder> = None;
+            loop {
+                match reader.read_record(&mut record) {
+                    Ok(true) => {}
+                    Ok(false) => break,
+                    Err(e) => {
+                        return Err(match e.into_kind() {
+                            ::csv::ErrorKind::Io(e) => io_kind(e),
+                            ::csv::ErrorKind::Utf8 { pos, .. } => ReadErrorKind::Corrupt(format!(
+                                "line {} is not UTF-8 text",
+                                pos.map_or(lines.line, |p| lines.at(p.byte()))
+                            )),
+                            other => ReadErrorKind::Corrupt(format!("{other:?}")),
+                        });
+                    }
+                }
+                let no = record.position().map_or(lines.line, |p| lines.at(p.byte()));
+                let lead = record.get(0).unwrap_or("").trim();
+                if (record.len() <= 1 && lead.is_empty()) || lead.starts_with('#') {
+                    continue;
+                }
+                let mut cells = Vec::with_capacity(record.len());
+                cells_of(record.iter(), &mut cells);
+                match &mut table {
+                    None => table = Some(TableBuilder::start(no, &cells, dc)?),
+                    Some(t) => t.row(no, &cells)?,
+                }
+            }
+            match table {
+                Some(t) => t.finish(),
+                None => Err(ReadErrorKind::NoSignal(
+                    "the file holds no data rows".into(),
+                )),
+            }
+        }
+    }
+}
+
+/// The byte offsets of the line breaks read ahead of the parser's last record.
+type LineStarts = std::rc::Rc<std::cell::RefCell<std::collections::VecDeque<u64>>>;
+
+/// A reader that notes where its line breaks are, for [`LineNumbers`]. Only the breaks
+/// not yet passed by a record are kept: those in the parser's read-ahead buffer and in
+/// the record it is reading.
+struct LineCounter<R> {
+    inner: R,
+    read: u64,
+    newlines: LineStarts,
+}
+
+impl<R: Read> Read for LineCounter<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let mut q = self.newlines.borrow_mut();
+        for (i, _) in buf[..n].iter().enumerate().filter(|(_, b)| **b == b'\n') {
+            q.push_back(self.read + i as u64);
+        }
+        self.read += n as u64;
+        Ok(n)
+    }
+}
+
+/// Line numbers of byte offsets, asked in increasing order.
+struct LineNumbers {
+    newlines: LineStarts,
+    /// The line of the last offset asked.
+    line: usize,
+}
+
+impl LineNumbers {
+    /// The line holding byte `offset`.
+    fn at(&mut self, offset: u64) -> usize {
+        let mut q = self.newlines.borrow_mut();
+        while q.front().is_some_and(|&nl| nl < offset) {
+            q.pop_front();
+            self.line += 1;
+        }
+        self.line
+    }
 }
 
 /// True when the six columns look like FEMTO PRONOSTIA: hour, minute, second integers on
@@ -295,8 +581,13 @@ fn to_f32(v: &[f64]) -> Vec<f32> {
 }
 
 /// Builds the recording from text read from `path`.
+#[cfg(test)]
 fn parse(path: &Path, text: &str) -> Result<Recording, ReadErrorKind> {
-    let table = parse_table(text)?;
+    build(path, read_table(text.as_bytes())?)
+}
+
+/// The recording that `table`, read from `path`, holds.
+fn build(path: &Path, table: Table) -> Result<Recording, ReadErrorKind> {
     let make = |channels, sample_rate_hz| Recording {
         path: path.to_path_buf(),
         format: Format::Csv,
@@ -465,6 +756,43 @@ mod tests {
         assert_eq!(r.channels.len(), 2);
         let r = parse_ok("\u{feff}x\n1\n2\n");
         assert_eq!(r.channel_names(), ["x"]);
+    }
+
+    #[test]
+    fn a_quoted_cell_may_hold_the_separator() {
+        let r = parse_ok("\"acc, x\",\"b;c\",d\n1,2,3\n\"4\",5,6\n");
+        assert_eq!(r.channel_names(), ["acc, x", "b;c", "d"]);
+        assert_eq!(r.channels[0].samples, [1.0, 4.0]);
+        let r = parse_ok("\"a;b\";c\n1,5;2\n");
+        assert_eq!(r.channel_names(), ["a;b", "c"]);
+        assert_eq!(r.channels[0].samples, [1.5]);
+        // A quoted line break stays inside its cell, and the lines are still counted.
+        let m = parse_err("\"x\ny\",z\n1,2\n3,oops\n");
+        assert!(m.contains("line 4, column 2: \"oops\""), "{m}");
+    }
+
+    #[test]
+    fn lines_and_the_file_are_bounded_while_streamed() {
+        let limits = crate::ingest::file::ReadLimits {
+            max_bytes: 1 << 20,
+            max_line_bytes: 16,
+        };
+        let table = |text: &str| read_table(Bounded::new(text.as_bytes(), &limits));
+        assert!(table("a,b\n1,2\n").is_ok());
+        let e = table("a,b\n1,2\n123456789,123456789,1\n").err().unwrap();
+        assert!(
+            e.to_string()
+                .contains("line 3 is 21 bytes long, more than the limit of 16"),
+            "{e}"
+        );
+        let small = crate::ingest::file::ReadLimits {
+            max_bytes: 8,
+            max_line_bytes: 16,
+        };
+        let e = read_table(Bounded::new(&b"1,2\n3,4\n5,6\n"[..], &small))
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("grew beyond the limit of 8"), "{e}");
     }
 
     #[test]

@@ -50,6 +50,7 @@
 //!   matching a report against it.
 //! - [`config`]: the daemon's TOML schema, defaults and validation.
 //! - [`alarms::rules`]: the alarm rules and their state machine.
+//! - [`rng`]: the one seeded random generator (simulation noise, test signals, jitter).
 //!
 //! Edge (I/O):
 //! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers, the frame ABI and
@@ -140,6 +141,7 @@ pub mod http;
 pub mod ingest;
 pub mod metrics;
 pub mod monitor;
+pub mod rng;
 pub mod runtime;
 pub mod signatures;
 pub mod sim;

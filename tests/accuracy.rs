@@ -328,13 +328,7 @@ fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
     let n = 2 * x.len();
     let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
     let sigma = 1e-4 * rms;
-    let mut state = 0x9E37_79B9_7F4A_7C15u64 ^ seed;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
+    let mut rng = rotorwatch::rng::Rng::new(seed);
     (0..n)
         .map(|j| {
             // Output j sums h[k]·s[j + mid − k] over the stuffed input s, whose odd
@@ -351,7 +345,7 @@ fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
                 }
                 k += 2;
             }
-            let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+            let g = rng.normal();
             (2.0 * acc + sigma * g) as f32
         })
         .collect()

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-const CORE: [&str; 7] = [
+const CORE: [&str; 8] = [
     "src/bearing",
     "src/dsp",
     "src/diagnosis",
@@ -14,6 +14,7 @@ const CORE: [&str; 7] = [
     "src/signatures",
     "src/config",
     "src/alarms/rules",
+    "src/rng",
 ];
 const EDGE_CRATES: [&str; 7] = [
     "tokio",

@@ -12,6 +12,7 @@
 use rotorwatch::ingest::file::{
     Format, ReadError, ReadErrorKind, Recording, csv, mat, read_recording, wav,
 };
+use rotorwatch::rng::Rng;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
@@ -327,22 +328,6 @@ fn femto_first_record_values_and_rms() {
 // Robustness: truncated and garbled copies of real files
 // ---------------------------------------------------------------------------------------
 
-/// A small deterministic generator (xorshift64*), so that failures reproduce.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
-
 /// Reads `path` (a damaged copy), failing the test if the reader panics or returns an
 /// error that does not name the file. With `ROTORWATCH_SHOW_ERRORS` set, prints the
 /// errors.
@@ -429,7 +414,7 @@ fn check_garbles(
     alphabet: Option<&[u8]>,
     seed: u64,
 ) {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let mut errors = 0;
     let copies: usize = 40;
     for k in 0..copies {

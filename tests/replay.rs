@@ -132,25 +132,14 @@ fn a_healthy_ims_style_folder_raises_no_alarm() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("2nd_test");
     std::fs::create_dir(&dir).unwrap();
-    // A small deterministic generator (xorshift) and Box-Muller.
-    let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
-    let mut uniform = move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = rotorwatch::rng::Rng::new(0x9E37_79B9_7F4A_7C15);
     for k in 0..40u32 {
         let minutes = 32 + 10 * k;
         let name = format!("2004.02.12.{:02}.{:02}.39", 10 + minutes / 60, minutes % 60);
         let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(name)).unwrap());
         for _ in 0..20_480 {
             let row: Vec<String> = (0..4)
-                .map(|_| {
-                    let (u, v) = (uniform().max(1e-12), uniform());
-                    let g = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos();
-                    format!("{:.3}", 0.1 * g)
-                })
+                .map(|_| format!("{:.3}", 0.1 * rng.normal()))
                 .collect();
             writeln!(f, "{}", row.join("\t")).unwrap();
         }

@@ -142,11 +142,7 @@ pub const BACKOFF_CAP: Duration = Duration::from_secs(5);
 pub fn backoff(attempts: i64, seed: u64) -> Duration {
     let base = 500.0 * 2f64.powi(attempts.clamp(0, 20) as i32);
     let base = base.min(BACKOFF_CAP.as_millis() as f64);
-    let mut x = seed ^ 0x9E37_79B9_7F4A_7C15;
-    x ^= x << 13;
-    x ^= x >> 7;
-    x ^= x << 17;
-    let u = (x >> 11) as f64 / (1u64 << 53) as f64;
+    let u = crate::rng::Rng::new(seed).uniform();
     Duration::from_millis((base * (0.75 + 0.5 * u)) as u64)
 }
 

@@ -607,7 +607,8 @@ pub(super) fn near(df: f64, hz: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::bearing::{Catalogue, Family};
-    use crate::dsp::test_util::{Lcg, impulse_train};
+    use crate::dsp::test_util::impulse_train;
+    use crate::rng::Rng;
 
     const FS: f64 = 12_000.0;
     const SHAFT_HZ: f64 = 29.95;
@@ -616,7 +617,7 @@ mod tests {
     /// 1 + depth·cos(2π·mod_hz·t), in Gaussian noise.
     fn fault(rep_hz: f64, mod_hz: f64, depth: f64, seed: u64) -> Vec<f32> {
         let x = impulse_train(FS, 120_000, rep_hz, 3_000.0, 0.05, 0.0, seed);
-        let mut rng = Lcg::new(seed + 100);
+        let mut rng = Rng::new(seed + 100);
         x.iter()
             .enumerate()
             .map(|(i, &v)| {
@@ -634,7 +635,7 @@ mod tests {
 
     #[test]
     fn noise_alone_reads_normal() {
-        let mut rng = Lcg::new(5);
+        let mut rng = Rng::new(5);
         let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
         let r = verdict(&x, "cwru-6205");
         assert_eq!(
@@ -648,7 +649,7 @@ mod tests {
     /// White noise whose level wobbles sinusoidally (±30 %) at `hz`: one envelope line
     /// at `hz` and no harmonics of it.
     fn wobbling_noise(hz: f64, seed: u64) -> Vec<f32> {
-        let mut rng = Lcg::new(seed);
+        let mut rng = Rng::new(seed);
         (0..120_000)
             .map(|i| {
                 let t = i as f64 / FS;
@@ -669,7 +670,7 @@ mod tests {
     #[test]
     fn pure_noise_reads_normal_at_the_designed_false_alarm_rate() {
         let cat = Catalogue::builtin();
-        let mut rng = Lcg::new(7);
+        let mut rng = Rng::new(7);
         let mut misses = Vec::new();
         let mut analyzer = Analyzer::new(Settings::default());
         for (name, fs, rpm, len) in [
@@ -695,7 +696,7 @@ mod tests {
         // A periodogram of 0.5 Hz bins with an exponential-looking floor, and FTF at
         // 8.87 Hz: the tolerance (1.5 bins) covers 8.12–9.62 Hz, so the bins at 8.5, 9.0
         // and 9.5 Hz.
-        let mut rng = Lcg::new(5);
+        let mut rng = Rng::new(5);
         let floor: Vec<f32> = (0..200)
             .map(|_| (-(rng.uniform().max(1e-9)).ln()) as f32)
             .collect();
@@ -735,7 +736,7 @@ mod tests {
         // Impacts gated on for a third of each cage revolution, as a load zone does: FTF
         // and its harmonics.
         let x = impulse_train(FS, 120_000, 2.0 * f.bsf_hz, 3_000.0, 0.05, 0.0, 12);
-        let mut rng = Lcg::new(13);
+        let mut rng = Rng::new(13);
         let gated: Vec<f32> = x
             .iter()
             .enumerate()
@@ -772,7 +773,7 @@ mod tests {
         );
         // Impacts once per spin revolution: BSF and its harmonics, 2xBSF among them.
         let x = impulse_train(FS, 120_000, f.bsf_hz, 3_000.0, 0.05, 0.0, 19);
-        let mut rng = Lcg::new(23);
+        let mut rng = Rng::new(23);
         let impacts: Vec<f32> = x
             .iter()
             .map(|&v| (f64::from(v) + 0.02 * rng.normal()) as f32)

@@ -234,7 +234,7 @@ fn window_evidence(ln_q: f64, window_bins: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::Lcg;
+    use crate::rng::Rng;
 
     #[test]
     fn ln_gamma_of_integers_and_halves() {
@@ -260,7 +260,7 @@ mod tests {
     fn evidence_is_calibrated_on_simulated_floors() {
         // Draw chi-square(ν)/ν bins, take the max of a window, and check that evidence ≥ 2
         // happens about 1 % of the time.
-        let mut rng = Lcg::new(99);
+        let mut rng = Rng::new(99);
         let (dof, w, trials) = (8usize, 5usize, 20_000usize);
         let mut hits = 0;
         for _ in 0..trials {
@@ -315,14 +315,14 @@ mod tests {
     /// same peaks would pass evidence 3 several times as often as one in a thousand.
     #[test]
     fn evidence_is_calibrated_against_a_floor_estimated_from_a_median() {
-        let mut rng = Lcg::new(41);
+        let mut rng = Rng::new(41);
         let trials = 200_000usize;
         for (dof, w, bins) in [(2usize, 5usize, 40usize), (2, 12, 90), (8, 5, 40)] {
             let floor = FloorEstimate { bins, hann: false };
             let (mut hits, mut naive) = (0usize, 0usize);
             let mut around = vec![0f32; bins];
             let draw =
-                |rng: &mut Lcg| (0..dof).map(|_| rng.normal().powi(2)).sum::<f64>() / dof as f64;
+                |rng: &mut Rng| (0..dof).map(|_| rng.normal().powi(2)).sum::<f64>() / dof as f64;
             for _ in 0..trials {
                 let best = (0..w).map(|_| draw(&mut rng)).fold(0.0, f64::max);
                 for v in around.iter_mut() {

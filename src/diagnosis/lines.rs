@@ -534,7 +534,7 @@ mod tests {
     fn spectrum_with_lines(df: f64, n: usize, lines: &[(f64, f32)]) -> EnvelopeSpectrum {
         let mut power = vec![1.0f32; n];
         // A deterministic, noise-like floor.
-        let mut rng = crate::dsp::test_util::Lcg::new(3);
+        let mut rng = crate::rng::Rng::new(3);
         for p in power.iter_mut() {
             *p = (0.5 + rng.uniform()) as f32;
         }

@@ -99,13 +99,13 @@ pub fn estimate_shaft_hz(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::Lcg;
+    use crate::rng::Rng;
 
     /// |X|² of noise plus shaft harmonics at `f0`, bin spacing `df`.
     fn spectrum(f0: f64, df: f64, amp: f64, seed: u64) -> Vec<f32> {
         let n = 8192;
         let fs = df * (2 * n) as f64;
-        let mut rng = Lcg::new(seed);
+        let mut rng = Rng::new(seed);
         let x: Vec<f64> = (0..2 * n)
             .map(|i| {
                 let t = i as f64 / fs;

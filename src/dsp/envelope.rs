@@ -336,11 +336,12 @@ pub fn ses(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::{Lcg, impulse_train};
+    use crate::dsp::test_util::impulse_train;
+    use crate::rng::Rng;
 
     #[test]
     fn whitening_into_spare_vectors_gives_the_same_result() {
-        let mut rng = Lcg::new(13);
+        let mut rng = Rng::new(13);
         let mut fft = FftEngine::default();
         let a: Vec<f32> = (0..5000).map(|_| rng.normal() as f32).collect();
         let b: Vec<f32> = (0..3000).map(|_| rng.normal() as f32).collect();
@@ -421,7 +422,7 @@ mod tests {
     #[test]
     fn ses_floor_of_noise_is_flat_and_chi_square_like() {
         let mut fft = FftEngine::new();
-        let mut rng = Lcg::new(21);
+        let mut rng = Rng::new(21);
         let x: Vec<f32> = (0..120_000).map(|_| rng.normal() as f32).collect();
         let w = whiten(&mut fft, 12_000.0, &x).unwrap();
         let band = Band {

@@ -273,11 +273,12 @@ fn split_lanes(a: [f32; 4], b: [f32; 4], w: [f32; 4], r: [f32; 4]) -> ([f32; 4],
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::{Lcg, naive_dft};
+    use crate::dsp::test_util::naive_dft;
+    use crate::rng::Rng;
 
     #[test]
     fn rfft_matches_naive_dft() {
-        let mut rng = Lcg::new(7);
+        let mut rng = Rng::new(7);
         let mut fft = FftEngine::new();
         // Lengths of 4m and 4m + 2 (the separation's two cases, with an odd and an even
         // number of bin pairs), and odd lengths (realfft's transform).
@@ -297,7 +298,7 @@ mod tests {
 
     #[test]
     fn inverse_undoes_forward() {
-        let mut rng = Lcg::new(3);
+        let mut rng = Rng::new(3);
         let mut fft = FftEngine::new();
         let n = 512;
         let x: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();

@@ -233,7 +233,7 @@ mod tests {
 
     #[test]
     fn the_spectral_kurtosis_of_the_power_is_that_of_the_envelope() {
-        let mut rng = crate::dsp::test_util::Lcg::new(21);
+        let mut rng = crate::rng::Rng::new(21);
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for n in [10usize, 100, 255, 256, 257, 5000, 34_560] {
             let z: Vec<Complex32> = (0..n)
@@ -295,7 +295,7 @@ mod tests {
 
     #[test]
     fn blocked_spectral_kurtosis_equals_the_direct_sums() {
-        let mut rng = crate::dsp::test_util::Lcg::new(4);
+        let mut rng = crate::rng::Rng::new(4);
         for n in [1usize, 7, 8, 255, 256, 1000, 4099] {
             // Gaussian samples with a few large impulses, as a faulty band holds.
             let z: Vec<Complex32> = (0..n)
@@ -322,7 +322,7 @@ mod tests {
     #[test]
     fn gaussian_noise_has_small_spectral_kurtosis() {
         let mut fft = FftEngine::new();
-        let mut rng = crate::dsp::test_util::Lcg::new(9);
+        let mut rng = crate::rng::Rng::new(9);
         let x: Vec<f32> = (0..65536).map(|_| rng.normal() as f32).collect();
         let w = whiten(&mut fft, 12_000.0, &x).unwrap();
         let k = kurtogram(&mut fft, &w, &levels(12_000.0, 300.0, 6));

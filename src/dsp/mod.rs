@@ -27,35 +27,7 @@ pub use rustfft::num_complex::Complex32;
 /// Small deterministic helpers for the tests of this module and its callers.
 #[doc(hidden)]
 pub mod test_util {
-    /// A 64-bit linear congruential generator (Knuth's MMIX constants): fixed seeds make
-    /// the oracle tests repeatable without a dependency.
-    #[derive(Debug, Clone)]
-    pub struct Lcg(u64);
-
-    impl Lcg {
-        /// A generator from a seed.
-        pub fn new(seed: u64) -> Self {
-            Lcg(seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407))
-        }
-
-        /// Uniform in [0, 1).
-        pub fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-
-        /// Standard normal (Box–Muller).
-        pub fn normal(&mut self) -> f64 {
-            let u1 = self.uniform().max(1e-300);
-            let u2 = self.uniform();
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        }
-    }
+    use crate::rng::Rng;
 
     /// The DFT by its definition, O(N²), in f64: the oracle for the FFT-based code.
     /// Returns bins 0..=N/2 as (re, im).
@@ -87,7 +59,7 @@ pub mod test_util {
         noise: f64,
         seed: u64,
     ) -> Vec<f32> {
-        let mut rng = Lcg::new(seed);
+        let mut rng = Rng::new(seed);
         let mut x: Vec<f64> = (0..n).map(|_| noise * rng.normal()).collect();
         let wn = std::f64::consts::TAU * res_hz;
         let wd = wn * (1.0 - zeta * zeta).sqrt();

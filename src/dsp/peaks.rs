@@ -162,7 +162,7 @@ mod tests {
 
     #[test]
     fn the_median_bar_is_cleared_exactly_when_the_median_is() {
-        let mut rng = crate::dsp::test_util::Lcg::new(17);
+        let mut rng = crate::rng::Rng::new(17);
         let mut s = Vec::new();
         for trial in 0..2000 {
             let n = 1 + trial % 90;
@@ -184,7 +184,7 @@ mod tests {
 
     #[test]
     fn the_median_by_integer_keys_is_the_sorted_one() {
-        let mut rng = crate::dsp::test_util::Lcg::new(29);
+        let mut rng = crate::rng::Rng::new(29);
         let special = [
             0.0f32,
             -0.0,

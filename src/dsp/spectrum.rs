@@ -157,7 +157,7 @@ pub fn velocity_rms_from_power(power: &[f32], n: usize, df_hz: f64, band_hz: (f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::Lcg;
+    use crate::rng::Rng;
 
     #[test]
     fn amplitude_of_a_sine_on_a_bin_is_exact() {
@@ -173,7 +173,7 @@ mod tests {
 
     #[test]
     fn parseval_holds_for_the_real_fft() {
-        let mut rng = Lcg::new(5);
+        let mut rng = Rng::new(5);
         let mut fft = FftEngine::new();
         let n = 2048;
         let x: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
@@ -206,7 +206,7 @@ mod tests {
 
     #[test]
     fn the_velocity_sum_equals_the_bin_by_bin_one() {
-        let mut rng = Lcg::new(8);
+        let mut rng = Rng::new(8);
         for (n, band) in [
             (4096usize, (10.0, 1000.0)),
             (4096, (0.0, 1e9)),

@@ -289,7 +289,7 @@ fn distinct_levels(x: &[f32], cap: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::test_util::Lcg;
+    use crate::rng::Rng;
 
     #[test]
     fn sine_has_known_moments() {
@@ -306,7 +306,7 @@ mod tests {
 
     #[test]
     fn gaussian_kurtosis_is_three() {
-        let mut rng = Lcg::new(11);
+        let mut rng = Rng::new(11);
         let x: Vec<f32> = (0..200_000).map(|_| rng.normal() as f32).collect();
         let s = TimeStats::of(&x);
         assert!((s.kurtosis - 3.0).abs() < 0.05, "{}", s.kurtosis);
@@ -316,7 +316,7 @@ mod tests {
     #[test]
     fn flat_and_quantised_blocks_are_no_signal() {
         assert!(TimeStats::of(&[1.0; 100]).no_signal_reason().is_some());
-        let mut rng = Lcg::new(2);
+        let mut rng = Rng::new(2);
         // A stopped rig recorded with 0.001 quantisation: a few levels only.
         let x: Vec<f32> = (0..20480)
             .map(|_| ((rng.normal() * 0.002 / 0.001).round() * 0.001) as f32)
@@ -350,7 +350,7 @@ mod tests {
     fn a_slow_sine_and_bounded_noise_are_not_clipping_but_a_clamp_is() {
         // A 30 Hz shaft line at 25.6 kHz dwells near its peaks (a dozen samples within
         // 0.1 % of each), and uniform noise has hard bounds: neither is a flat top.
-        let mut rng = Lcg::new(5);
+        let mut rng = Rng::new(5);
         let sine: Vec<f32> = (0..65_536)
             .map(|i| (std::f64::consts::TAU * 30.0 * i as f64 / 25_600.0).sin() as f32)
             .collect();

@@ -3,6 +3,7 @@
 //! resonance and additive white noise at a given SNR).
 
 use super::params::Sensor;
+use crate::rng::Rng;
 use std::f64::consts::PI;
 
 /// Stop-band attenuation of the anti-alias filter, dB.
@@ -167,7 +168,7 @@ pub struct SensorFilter {
     /// x[n-1], x[n-2], y[n-1], y[n-2]; `None` until the first sample primes it at rest.
     state: Option<[f64; 4]>,
     sigma: f64,
-    rng: SplitMix64,
+    rng: Rng,
     spare: Option<f64>,
 }
 
@@ -191,7 +192,7 @@ impl SensorFilter {
             coef,
             state: None,
             sigma: noise_sigma,
-            rng: SplitMix64(sensor.seed ^ 0x9e37_79b9_7f4a_7c15),
+            rng: Rng::new(sensor.seed ^ 0x9e37_79b9_7f4a_7c15),
             spare: None,
         }
     }
@@ -260,30 +261,6 @@ pub fn apply_sensor(sensor: &Sensor, x: &mut [f64], rate_hz: f64) {
     let rms = (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
     f.set_noise_sigma(noise_sigma(sensor, rms));
     f.add_noise(x);
-}
-
-/// SplitMix64 (Steele, Lea & Flood 2014): a small, seedable generator for the noise.
-#[derive(Debug, Clone)]
-pub(crate) struct SplitMix64(pub(crate) u64);
-
-impl SplitMix64 {
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// Uniform in (0, 1].
-    pub(crate) fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-    /// Two independent standard normal numbers (Box–Muller).
-    fn gauss_pair(&mut self) -> (f64, f64) {
-        let r = (-2.0 * self.uniform().ln()).sqrt();
-        let (s, c) = (2.0 * PI * self.uniform()).sin_cos();
-        (r * c, r * s)
-    }
 }
 
 #[cfg(test)]

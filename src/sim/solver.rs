@@ -297,9 +297,9 @@ impl SlipState {
     fn advance(&mut self) {
         // Irwin–Hall: the sum of 4 uniforms, centred and scaled, is near-Gaussian with unit
         // variance, and costs no logarithm.
-        let mut rng = super::output::SplitMix64(self.rng);
+        let mut rng = crate::rng::Rng::new(self.rng);
         let s = rng.uniform() + rng.uniform() + rng.uniform() + rng.uniform();
-        self.rng = rng.0;
+        self.rng = rng.state();
         self.eps = self.decay * self.eps + self.kick * (s - 2.0) * 3.0f64.sqrt();
     }
 }

@@ -23,10 +23,11 @@
 use criterion::{Criterion, criterion_group};
 use rotorwatch::bearing::{BearingGeometry, Catalogue};
 use rotorwatch::diagnosis::{Analyzer, Report, Settings, Speed};
-use rotorwatch::dsp::test_util::{Lcg, impulse_train};
+use rotorwatch::dsp::test_util::impulse_train;
 use rotorwatch::dsp::{Complex32, FftEngine, Kurtogram, Transform};
 use rotorwatch::ingest::file::read_recording;
 use rotorwatch::monitor::report::{envelope_view, lines_view};
+use rotorwatch::rng::Rng;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
@@ -62,7 +63,7 @@ fn record() -> (Vec<f32>, f64, f64, &'static str) {
 fn daemon_window(bearing: &BearingGeometry) -> (Vec<f32>, f64, f64) {
     let (fs, shaft_hz) = (25_600.0, 30.0);
     let bpfo = bearing.orders().at(shaft_hz).bpfo_hz;
-    let mut rng = Lcg::new(17);
+    let mut rng = Rng::new(17);
     let x = impulse_train(fs, 65_536, bpfo, 3_000.0, 0.03, 0.0, 5)
         .iter()
         .enumerate()
@@ -138,9 +139,9 @@ fn transforms_of(analyzer: &mut Analyzer, run: impl Fn(&mut Analyzer) -> Report)
 /// the separation of the two spectra) beside realfft's, at the lengths an analysis uses.
 fn bench_real_fft(c: &mut Criterion) {
     use realfft::RealFftPlanner;
-    let mut lcg = Lcg::new(5);
+    let mut rng = Rng::new(5);
     for n in [65_536usize, 16_384, 120_960] {
-        let x: Vec<f32> = (0..n).map(|_| lcg.normal() as f32).collect();
+        let x: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
         let mut group = c.benchmark_group(format!("real FFT of {n} samples"));
         let (mut input, mut out) = (x.clone(), vec![Complex32::new(0.0, 0.0); n / 2 + 1]);
         let mut fft = FftEngine::new();
@@ -216,8 +217,8 @@ fn bench(c: &mut Criterion) {
         "time-domain statistics of one window (65536 samples)",
         |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&dx)))),
     );
-    let mut lcg = Lcg::new(3);
-    let noise: Vec<f32> = (0..dx.len()).map(|_| lcg.normal() as f32).collect();
+    let mut rng = Rng::new(3);
+    let noise: Vec<f32> = (0..dx.len()).map(|_| rng.normal() as f32).collect();
     c.bench_function(
         "time-domain statistics of white noise (65536 samples)",
         |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&noise)))),

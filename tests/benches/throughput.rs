@@ -193,13 +193,8 @@ fn write_signal(path: &Path, channels: usize) {
     let n = (4.0 * FS) as usize;
     let shaft = 30.0;
     let bpfo = 3.5848 * shaft;
-    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
-    let mut noise = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
+    let mut rng = rotorwatch::rng::Rng::new(0x9E37_79B9_7F4A_7C15);
+    let mut noise = move || rng.uniform() - 0.5;
     let data: Vec<Vec<f32>> = (0..channels)
         .map(|c| {
             (0..n)

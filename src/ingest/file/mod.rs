@@ -7,6 +7,7 @@
 //! panics.
 
 pub mod csv;
+pub mod datasets;
 pub mod mat;
 pub mod wav;
 

@@ -51,6 +51,7 @@
 //! - [`config`]: the daemon's TOML schema, defaults and validation.
 //! - [`alarms::rules`]: the alarm rules and their state machine.
 //! - [`rng`]: the one seeded random generator (simulation noise, test signals, jitter).
+//! - [`problems`]: the one collector of configuration problems, each at its key path.
 //!
 //! Edge (I/O):
 //! - [`ingest`]: recording readers (MATLAB v5, WAV, CSV) and writers, the frame ABI and
@@ -141,6 +142,7 @@ pub mod http;
 pub mod ingest;
 pub mod metrics;
 pub mod monitor;
+pub mod problems;
 pub mod rng;
 pub mod runtime;
 pub mod signatures;

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-const CORE: [&str; 8] = [
+const CORE: [&str; 9] = [
     "src/bearing",
     "src/dsp",
     "src/diagnosis",
@@ -15,6 +15,7 @@ const CORE: [&str; 8] = [
     "src/config",
     "src/alarms/rules",
     "src/rng",
+    "src/problems",
 ];
 const EDGE_CRATES: [&str; 7] = [
     "tokio",

@@ -355,16 +355,6 @@ struct Engine {
     clock: Clock,
 }
 
-fn strength_rank(s: Option<crate::diagnosis::verdict::Strength>) -> u8 {
-    use crate::diagnosis::verdict::Strength;
-    match s {
-        None => 0,
-        Some(Strength::Weak) => 1,
-        Some(Strength::Clear) => 2,
-        Some(Strength::Strong) => 3,
-    }
-}
-
 /// The report's evidence kept with a transition: verdict, statistics, band, the
 /// significant lines and the fundamentals, and an excerpt of the envelope spectrum up to
 /// four times the highest defect frequency.
@@ -459,7 +449,7 @@ impl Engine {
             kurtosis: r.stats.kurtosis,
             line_snr_db: snr,
             verdict_class: r.verdict.class.id().to_string(),
-            verdict_strength: strength_rank(r.verdict.strength),
+            verdict_strength: r.verdict.strength.map_or(0, |s| s.rank()),
             match_class: r
                 .signature_match
                 .result

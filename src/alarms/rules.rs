@@ -12,6 +12,8 @@
 //! `off_delay` consecutive windows below its current level (and, when latched, only once
 //! acknowledged). A window whose raw level equals the current one resets both counts.
 
+use crate::diagnosis::verdict::Strength;
+use crate::problems::Problems;
 use serde::{Deserialize, Serialize};
 
 /// Alarm levels, in order of severity.
@@ -617,13 +619,9 @@ pub struct RuleSpec {
     pub latch: bool,
 }
 
-fn strength_rank(s: &str) -> Option<u8> {
-    match s {
-        "weak" => Some(1),
-        "clear" => Some(2),
-        "strong" => Some(3),
-        _ => None,
-    }
+/// The strength a verdict rule names (`weak`, `clear`, `strong`).
+fn strength_named(s: &str) -> Option<Strength> {
+    Strength::from_name(s)
 }
 
 impl RuleSpec {
@@ -710,9 +708,9 @@ impl RuleSpec {
     }
 
     /// Every problem, each with its key path under `prefix`.
-    pub fn validate(&self, prefix: &str) -> Vec<(String, String)> {
-        let mut out = Vec::new();
-        let mut bad = |k: &str, m: String| out.push((format!("{prefix}.{k}"), m));
+    pub fn validate(&self, prefix: &str) -> Problems {
+        let mut out = Problems::new();
+        let mut bad = |k: &str, m: String| out.push(format!("{prefix}.{k}"), m);
         if self.name.is_empty()
             || self
                 .name
@@ -828,7 +826,7 @@ impl RuleSpec {
                         );
                     }
                 }
-                match (strength_rank(alert_at), strength_rank(danger_at)) {
+                match (strength_named(alert_at), strength_named(danger_at)) {
                     (Some(a), Some(d)) if a <= d => {}
                     _ => bad(
                         "alert_at",
@@ -1439,9 +1437,9 @@ impl Rule {
                 };
                 let level = if !hit {
                     Level::Ok
-                } else if s >= strength_rank(danger_at).unwrap_or(3) {
+                } else if s >= strength_named(danger_at).map_or(3, Strength::rank) {
                     Level::Danger
-                } else if s >= strength_rank(alert_at).unwrap_or(2) {
+                } else if s >= strength_named(alert_at).map_or(2, Strength::rank) {
                     Level::Alert
                 } else {
                     Level::Ok
@@ -1651,8 +1649,9 @@ mod tests {
         assert!(
             spec(Some(1.5))
                 .validate("alarms.rules[0]")
+                .0
                 .iter()
-                .any(|(k, _)| k.ends_with("min_similarity"))
+                .any(|p| p.path.ends_with("min_similarity"))
         );
     }
 
@@ -1823,7 +1822,12 @@ mod tests {
             n: 5,
             max_age_s: 0.0,
         };
-        let keys: Vec<String> = bad.validate("r").into_iter().map(|p| p.0).collect();
+        let keys: Vec<String> = bad
+            .validate("r")
+            .into_vec()
+            .into_iter()
+            .map(|p| p.path)
+            .collect();
         for k in [
             "indicators",
             "baseline",

@@ -32,7 +32,6 @@
 use crate::alarms::rules::RuleSpec;
 use crate::bearing::Catalogue;
 use serde::{Deserialize, Serialize};
-use std::fmt;
 use std::path::PathBuf;
 
 /// The whole configuration of one daemon.
@@ -160,13 +159,8 @@ impl Default for HistoryConfig {
 impl HistoryConfig {
     /// Every problem of the table, with key paths under `history.`.
     pub fn validate(&self) -> Vec<Problem> {
-        let mut out = Vec::new();
-        let mut bad = |k: &str, message: String| {
-            out.push(Problem {
-                path: format!("history.{k}"),
-                message,
-            })
-        };
+        let mut out = Problems::new();
+        let mut bad = |k: &str, message: String| out.push(format!("history.{k}"), message);
         if self.database.as_os_str().is_empty() {
             bad("database", "must not be empty".into());
         }
@@ -238,7 +232,7 @@ impl HistoryConfig {
                 format!("{}; must be from 0.1 to 86400 s", self.retention_every_s),
             );
         }
-        out
+        out.into_vec()
     }
 }
 
@@ -710,20 +704,7 @@ impl ChannelConfig {
     }
 }
 
-/// One problem of a configuration, at a key path.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Problem {
-    /// Where: `channels[1].speed.rpm`.
-    pub path: String,
-    /// What is wrong and what would be right.
-    pub message: String,
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.path, self.message)
-    }
-}
+pub use crate::problems::{Problem, Problems};
 
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -823,8 +804,8 @@ impl ServeConfig {
 
     /// Every problem of the configuration, in key order.
     pub fn validate(&self, catalogue: &Catalogue) -> Vec<Problem> {
-        let mut out = Vec::new();
-        let mut bad = |path: String, message: String| out.push(Problem { path, message });
+        let mut out = Problems::new();
+        let mut bad = |path: String, message: String| out.push(path, message);
         if self.data_dir.as_os_str().is_empty() {
             bad("data_dir".into(), "must not be empty".into());
         }
@@ -1108,9 +1089,8 @@ impl ServeConfig {
                 check_band(&mut bad, &p("band_hz"), b);
             }
         }
-        for problem in self.signatures.validate("signatures.") {
-            let (path, message) = problem.split_once(": ").unwrap_or(("signatures", &problem));
-            bad(path.to_string(), message.to_string());
+        for problem in self.signatures.validate("signatures.").into_vec() {
+            bad(problem.path, problem.message);
         }
         for problem in self.history.validate() {
             bad(problem.path, problem.message);
@@ -1120,8 +1100,8 @@ impl ServeConfig {
             bad("alarms.database".into(), "must not be empty".into());
         }
         for (i, r) in al.rules.iter().enumerate() {
-            for (path, message) in r.validate(&format!("alarms.rules[{i}]")) {
-                bad(path, message);
+            for problem in r.validate(&format!("alarms.rules[{i}]")).into_vec() {
+                bad(problem.path, problem.message);
             }
             if al.rules[..i].iter().any(|o| o.name == r.name) {
                 bad(
@@ -1280,7 +1260,7 @@ impl ServeConfig {
                 }
             }
         }
-        out
+        out.into_vec()
     }
 }
 

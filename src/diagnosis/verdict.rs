@@ -84,8 +84,8 @@ pub struct ClassEvidence {
     pub carried_by: Vec<String>,
 }
 
-/// Strength of a verdict.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// Strength of a verdict, ordered from weak to strong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Strength {
     /// Evidence just above the threshold.
@@ -94,6 +94,30 @@ pub enum Strength {
     Clear,
     /// Overwhelming evidence.
     Strong,
+}
+
+impl Strength {
+    /// Every strength, weakest first.
+    pub const ALL: [Strength; 3] = [Strength::Weak, Strength::Clear, Strength::Strong];
+
+    /// The name in configurations and JSON: `weak`, `clear`, `strong`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strength::Weak => "weak",
+            Strength::Clear => "clear",
+            Strength::Strong => "strong",
+        }
+    }
+
+    /// The strength of that name.
+    pub fn from_name(name: &str) -> Option<Strength> {
+        Strength::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// 1 (weak) to 3 (strong), as the alarm observations carry it.
+    pub fn rank(self) -> u8 {
+        self as u8 + 1
+    }
 }
 
 /// The conclusion for a block.

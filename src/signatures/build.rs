@@ -289,7 +289,12 @@ pub fn build(
     progress: &mut dyn FnMut(BuildProgress),
 ) -> Result<Built, BuildError> {
     let spec = req.spec;
-    let mut problems = spec.validate("signatures.");
+    let mut problems: Vec<String> = spec
+        .validate("signatures.")
+        .0
+        .iter()
+        .map(ToString::to_string)
+        .collect();
     let base: Option<RawParams> = match toml::from_str(req.model_toml) {
         Ok(r) => Some(r),
         Err(e) => {

@@ -421,7 +421,8 @@ impl Library {
         }
         let problems = file.spec.validate("spec.");
         if !problems.is_empty() {
-            return Err(corrupt(problems.join("; ")));
+            let listed: Vec<String> = problems.0.iter().map(ToString::to_string).collect();
+            return Err(corrupt(listed.join("; ")));
         }
         if file.slots != slot_labels() {
             return Err(corrupt(format!(

@@ -2,6 +2,7 @@
 //! record is simulated. The daemon's configuration embeds a [`LibrarySpec`] as its
 //! `[signatures]` table; `rotorwatch signatures build --config FILE` reads the same table.
 
+use crate::problems::Problems;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -77,11 +78,11 @@ impl LibrarySpec {
             .collect()
     }
 
-    /// Every problem of the spec, each as `key.path: what is wrong`, with `prefix`
-    /// (e.g. `signatures.`) before each key. Empty when the spec is valid.
-    pub fn validate(&self, prefix: &str) -> Vec<String> {
-        let mut out = Vec::new();
-        let mut bad = |key: &str, msg: String| out.push(format!("{prefix}{key}: {msg}"));
+    /// Every problem of the spec, each at its key path with `prefix` (e.g. `signatures.`)
+    /// before it. Empty when the spec is valid.
+    pub fn validate(&self, prefix: &str) -> Problems {
+        let mut out = Problems::new();
+        let mut bad = |key: &str, msg: String| out.push(format!("{prefix}{key}"), msg);
         let positive = |v: f64| v.is_finite() && v > 0.0;
         if !positive(self.rpm_from) {
             bad(
@@ -206,7 +207,7 @@ mod tests {
             ..LibrarySpec::default()
         };
         let p = s.validate("signatures.");
-        let keys: Vec<&str> = p.iter().map(|m| m.split(':').next().unwrap()).collect();
+        let keys: Vec<&str> = p.0.iter().map(|m| m.path.as_str()).collect();
         assert_eq!(
             keys,
             [

@@ -27,36 +27,7 @@ pub const MAX_BALLS: usize = 40;
 /// Most teeth a gear coupling of the model may have.
 pub const MAX_TEETH: usize = 128;
 
-/// One problem found in the parameters, with its key path.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Problem {
-    /// Key path in the TOML file, e.g. `rotor.M_r[2]`.
-    pub path: String,
-    /// What is wrong, e.g. `mass must be positive, got -3`.
-    pub message: String,
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.path, self.message)
-    }
-}
-
-/// A list of problems, displayed one per line.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Problems(pub Vec<Problem>);
-
-impl fmt::Display for Problems {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        for (i, p) in self.0.iter().enumerate() {
-            if i > 0 {
-                writeln!(f)?;
-            }
-            write!(f, "{p}")?;
-        }
-        Ok(())
-    }
-}
+pub use crate::problems::{Problem, Problems};
 
 /// Why parameters could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -731,7 +702,7 @@ impl Params {
     /// # Panics
     /// Never: the values unwrapped at the end are the ones checked above.
     pub fn from_raw(raw: &RawParams, catalogue: &Catalogue) -> Result<Params, ParamsError> {
-        let mut v = Validator::default();
+        let mut v = Problems::new();
         let r = &raw.rotor;
         v.positive("rotor.M_d1", r.M_d1, "mass");
         v.positive("rotor.M_d2", r.M_d2, "mass");
@@ -1023,8 +994,8 @@ impl Params {
             }
         }
 
-        if !v.problems.is_empty() {
-            return Err(ParamsError::Invalid(Problems(v.problems)));
+        if !v.is_empty() {
+            return Err(ParamsError::Invalid(v));
         }
         // Everything below is checked above.
         let geometry = geometry.expect("checked");
@@ -1076,7 +1047,7 @@ impl Params {
 fn bearing_geometry(
     b: &RawBearing,
     catalogue: &Catalogue,
-    v: &mut Validator,
+    v: &mut Problems,
 ) -> Option<BearingGeometry> {
     if let Some(name) = &b.name {
         for (key, set) in [
@@ -1087,7 +1058,7 @@ fn bearing_geometry(
         ] {
             if set {
                 v.push(
-                    &format!("bearing.{key}"),
+                    format!("bearing.{key}"),
                     format!("given together with bearing.name = {name:?}; give one or the other"),
                 );
             }
@@ -1115,7 +1086,7 @@ fn bearing_geometry(
     let mut need = |key: &str, set: bool| {
         if !set {
             v.push(
-                &format!("bearing.{key}"),
+                format!("bearing.{key}"),
                 "missing (give it, or bearing.name from the catalogue)".into(),
             );
             ok = false;
@@ -1148,35 +1119,6 @@ fn bearing_geometry(
         return None;
     }
     Some(g)
-}
-
-#[derive(Default)]
-struct Validator {
-    problems: Vec<Problem>,
-}
-
-impl Validator {
-    fn push(&mut self, path: &str, message: String) {
-        self.problems.push(Problem {
-            path: path.to_string(),
-            message,
-        });
-    }
-    fn finite(&mut self, path: &str, x: f64) {
-        if !x.is_finite() {
-            self.push(path, format!("must be a finite number, got {x}"));
-        }
-    }
-    fn positive(&mut self, path: &str, x: f64, what: &str) {
-        if !(x > 0.0 && x.is_finite()) {
-            self.push(path, format!("{what} must be positive, got {x}"));
-        }
-    }
-    fn non_negative(&mut self, path: &str, x: f64, what: &str) {
-        if !(x >= 0.0 && x.is_finite()) {
-            self.push(path, format!("{what} must be zero or positive, got {x}"));
-        }
-    }
 }
 
 #[cfg(test)]

@@ -166,7 +166,7 @@ pub fn run(a: &ServeArgs) -> Result<ExitCode> {
             .demo_stream
             .clone()
             .unwrap_or_else(|| DEFAULT_DEMO_STREAM.to_string());
-        let cfg = ServeConfig::demo(&stream);
+        let cfg = crate::runtime::demo::config(&stream);
         let demo = DemoOptions {
             stream,
             rpm: 600.0,

@@ -408,7 +408,7 @@ pub struct TokenConfig {
     pub rights: Vec<String>,
 }
 
-fn default_data_dir() -> PathBuf {
+pub(crate) fn default_data_dir() -> PathBuf {
     PathBuf::from("rotorwatch-data")
 }
 
@@ -578,7 +578,7 @@ pub enum StreamMode {
     Burst,
 }
 
-fn default_max_burst() -> u32 {
+pub(crate) fn default_max_burst() -> u32 {
     262_144
 }
 
@@ -597,7 +597,7 @@ impl StreamConfig {
 fn default_max_frame() -> u32 {
     65_536
 }
-fn default_stale_ms() -> u64 {
+pub(crate) fn default_stale_ms() -> u64 {
     2_000
 }
 
@@ -742,58 +742,6 @@ impl ServeConfig {
             Ok(cfg)
         } else {
             Err(ConfigError::Invalid(problems))
-        }
-    }
-
-    /// The demo: one stream `stream` of two channels of the paper's compressor rotor at
-    /// 600 r/min, sampled at 25.6 kHz, with the tachometer in the header. Channel 0 stays
-    /// healthy; channel 1's bearing develops a ball defect.
-    pub fn demo(stream: &str) -> ServeConfig {
-        let channel = |id: &str, index: u32| ChannelConfig {
-            id: id.into(),
-            stream: stream.into(),
-            index,
-            machine: "demo-compressor".into(),
-            bearing: "paper".into(),
-            unit: Unit::MetresPerSecondSquared,
-            scale: 1.0,
-            speed: SpeedSource::Tachometer {
-                fallback_rpm: Some(600.0),
-            },
-            band_hz: None,
-            site: "demo-site".into(),
-            point: if index == 0 {
-                "DE bearing"
-            } else {
-                "NDE bearing"
-            }
-            .into(),
-            direction: "radial".into(),
-        };
-        ServeConfig {
-            data_dir: default_data_dir(),
-            http: HttpConfig::default(),
-            analysis: AnalysisConfig::default(),
-            streams: vec![StreamConfig {
-                name: stream.into(),
-                channels: 2,
-                sample_rate_hz: Some(25_600.0),
-                max_frame_samples: 4096,
-                stale_after_ms: default_stale_ms(),
-                mode: StreamMode::Continuous,
-                burst_period_s: None,
-                max_burst_samples: default_max_burst(),
-            }],
-            channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
-            alarms: AlarmsConfig::default(),
-            // The demo rotor turns at 600 r/min: a grid around it is built in seconds.
-            signatures: crate::signatures::LibrarySpec {
-                rpm_from: 540.0,
-                rpm_to: 660.0,
-                rpm_step: 60.0,
-                ..crate::signatures::LibrarySpec::default()
-            },
-            history: HistoryConfig::default(),
         }
     }
 
@@ -1484,13 +1432,5 @@ speed = { source = "estimate", nominal_rpm = 1800 }
             panic!("accepted");
         };
         assert_eq!(p.len(), 2);
-    }
-
-    #[test]
-    fn the_demo_is_valid() {
-        assert_eq!(
-            ServeConfig::demo("demo-1").validate(&Catalogue::builtin()),
-            vec![]
-        );
     }
 }

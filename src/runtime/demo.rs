@@ -5,6 +5,11 @@
 //! `fault_after`.
 
 use crate::bearing::Catalogue;
+use crate::config::{
+    AlarmsConfig, AnalysisConfig, ChannelConfig, HistoryConfig, HttpConfig, ServeConfig,
+    SpeedSource, StreamConfig, StreamMode, Unit, default_data_dir, default_max_burst,
+    default_stale_ms,
+};
 use crate::ingest::frame::{FLAG_SHAFT_SPEED_VALID, FRAME_ABI_VERSION, FrameHeader};
 use crate::ingest::shm::{FramePublisher, PublisherOptions};
 use crate::sim::params::RawParams;
@@ -16,6 +21,58 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tracing::{info, warn};
+
+/// The demo's configuration: one stream `stream` of two channels of the paper's
+/// compressor rotor at 600 r/min, sampled at 25.6 kHz, with the tachometer in the header.
+/// Channel 0 stays healthy; channel 1's bearing develops a ball defect.
+pub fn config(stream: &str) -> ServeConfig {
+    let channel = |id: &str, index: u32| ChannelConfig {
+        id: id.into(),
+        stream: stream.into(),
+        index,
+        machine: "demo-compressor".into(),
+        bearing: "paper".into(),
+        unit: Unit::MetresPerSecondSquared,
+        scale: 1.0,
+        speed: SpeedSource::Tachometer {
+            fallback_rpm: Some(600.0),
+        },
+        band_hz: None,
+        site: "demo-site".into(),
+        point: if index == 0 {
+            "DE bearing"
+        } else {
+            "NDE bearing"
+        }
+        .into(),
+        direction: "radial".into(),
+    };
+    ServeConfig {
+        data_dir: default_data_dir(),
+        http: HttpConfig::default(),
+        analysis: AnalysisConfig::default(),
+        streams: vec![StreamConfig {
+            name: stream.into(),
+            channels: 2,
+            sample_rate_hz: Some(25_600.0),
+            max_frame_samples: 4096,
+            stale_after_ms: default_stale_ms(),
+            mode: StreamMode::Continuous,
+            burst_period_s: None,
+            max_burst_samples: default_max_burst(),
+        }],
+        channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
+        alarms: AlarmsConfig::default(),
+        // The demo rotor turns at 600 r/min: a grid around it is built in seconds.
+        signatures: crate::signatures::LibrarySpec {
+            rpm_from: 540.0,
+            rpm_to: 660.0,
+            rpm_step: 60.0,
+            ..crate::signatures::LibrarySpec::default()
+        },
+        history: HistoryConfig::default(),
+    }
+}
 
 /// Samples per channel in a demo frame.
 pub const FRAME_SAMPLES: usize = 1024;
@@ -214,5 +271,18 @@ fn run(
         if let Some(wait) = due.checked_sub(t0.elapsed()) {
             std::thread::sleep(wait);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_demo_configuration_is_valid() {
+        let cfg = config("demo-1");
+        assert_eq!(cfg.validate(&Catalogue::builtin()), vec![]);
+        assert_eq!(cfg.streams[0].name, "demo-1");
+        assert_eq!(cfg.channels.len(), 2);
     }
 }

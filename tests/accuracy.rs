@@ -15,7 +15,7 @@
 //! from the 12 kHz fault records by its rate alone).
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings, Window};
 use rotorwatch::dsp::resample::lowpass_fir;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
@@ -287,7 +287,12 @@ fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
             here.verdict.class.id()
         );
         for (i, (y, factor)) in [(&x2, 2.0), (&x4, 4.0)].into_iter().enumerate() {
-            let there = analyzer.analyze(y, factor * fs, rpm / 60.0, cat.get(bearing).unwrap());
+            let there = analyzer.analyze(Window::new(
+                y,
+                factor * fs,
+                rpm / 60.0,
+                cat.get(bearing).unwrap(),
+            ));
             let v = there.verdict.class;
             if v == here.verdict.class {
                 same[i] += 1;
@@ -408,12 +413,12 @@ fn ims_flat_snapshots_are_no_signal_not_healthy() {
         .chunks_exact(20_480)
         .map(|block| {
             analyzer
-                .analyze(
+                .analyze(Window::new(
                     block,
                     fs,
                     num(row, "rpm") / 60.0,
                     cat.get("ims-za2115").unwrap(),
-                )
+                ))
                 .verdict
                 .class
         })

@@ -7,7 +7,7 @@
 
 use rotorwatch::CHAIN_VERSION;
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, Report, Settings};
+use rotorwatch::diagnosis::{Analyzer, Report, Settings, Window};
 use rotorwatch::ingest::file::read_recording;
 use rotorwatch::signatures::vector::evidence_of;
 use rotorwatch::signatures::{LibrarySpec, SignatureClass, simulate_record};
@@ -71,7 +71,12 @@ fn simulated(class: SignatureClass, size_m: f64, seed: u64) -> String {
     )
     .expect("the library's own simulation");
     let mut a = Analyzer::new(Settings::default());
-    let r = a.analyze(&x, fs, rpm / 60.0, cat.get("cwru-6205").unwrap());
+    let r = a.analyze(Window::new(
+        &x,
+        fs,
+        rpm / 60.0,
+        cat.get("cwru-6205").unwrap(),
+    ));
     essentials(&r)
 }
 
@@ -105,7 +110,7 @@ fn real(
     let x = &ch.samples[..n.min(ch.samples.len())];
     let cat = Catalogue::builtin();
     let mut a = Analyzer::new(Settings::default());
-    essentials(&a.analyze(x, fs, rpm / 60.0, cat.get(bearing).unwrap()))
+    essentials(&a.analyze(Window::new(x, fs, rpm / 60.0, cat.get(bearing).unwrap())))
 }
 
 #[test]

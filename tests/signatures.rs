@@ -8,7 +8,7 @@
 //! tests and rebuilt only where its inputs changed.
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Settings, Window};
 use rotorwatch::signatures::{
     BuildProgress, BuildRequest, Library, LibraryError, LibrarySpec, MatchUnavailable,
     SignatureClass, build, simulate_record,
@@ -142,7 +142,12 @@ fn simulated_records_between_grid_speeds_match_their_injected_class() {
                         &spec, PAPER_RIG, &catalogue, bearing, rpm, class, size, seed,
                     )
                     .unwrap();
-                    let r = analyzer.analyze(&x, fs, rpm / 60.0, catalogue.get(bearing).unwrap());
+                    let r = analyzer.analyze(Window::new(
+                        &x,
+                        fs,
+                        rpm / 60.0,
+                        catalogue.get(bearing).unwrap(),
+                    ));
                     let m = lib.match_report(bearing, &r);
                     let name = format!(
                         "{bearing} {rpm} r/min {} {:.2} mm: verdict {}",
@@ -259,7 +264,7 @@ fn a_match_is_unavailable_for_an_unknown_bearing_a_speed_off_the_grid_or_no_sign
         3,
     )
     .unwrap();
-    let r = a.analyze(&x, fs, 1000.0 / 60.0, b);
+    let r = a.analyze(Window::new(&x, fs, 1000.0 / 60.0, b));
     assert!(matches!(
         lib.match_report("cwru-6205", &r),
         Err(MatchUnavailable::SpeedOutsideGrid { .. })
@@ -270,11 +275,11 @@ fn a_match_is_unavailable_for_an_unknown_bearing_a_speed_off_the_grid_or_no_sign
     );
     // The report of another geometry under a library bearing's name.
     assert_eq!(
-        lib.match_report("mfpt", &a.analyze(&x, fs, 1500.0 / 60.0, b))
+        lib.match_report("mfpt", &a.analyze(Window::new(&x, fs, 1500.0 / 60.0, b)))
             .unwrap_err(),
         MatchUnavailable::OtherGeometry
     );
-    let flat = a.analyze(&[0.5; 30_000], 12_000.0, 1500.0 / 60.0, b);
+    let flat = a.analyze(Window::new(&[0.5; 30_000], 12_000.0, 1500.0 / 60.0, b));
     assert_eq!(
         lib.match_report("cwru-6205", &flat).unwrap_err(),
         MatchUnavailable::NoSignal

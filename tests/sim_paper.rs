@@ -531,7 +531,12 @@ fn simulated_verdict(
     )
     .unwrap();
     analyzer
-        .analyze(&x, fs, rpm / 60.0, catalogue.get(name).unwrap())
+        .analyze(rotorwatch::diagnosis::Window::new(
+            &x,
+            fs,
+            rpm / 60.0,
+            catalogue.get(name).unwrap(),
+        ))
         .verdict
 }
 

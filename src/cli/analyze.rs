@@ -4,7 +4,7 @@
 
 use super::UsageError;
 use crate::bearing::{BearingGeometry, Catalogue, Family};
-use crate::diagnosis::{Analyzer, FaultClass, Report, Settings, Speed};
+use crate::diagnosis::{Analyzer, FaultClass, Report, Settings, Speed, Window};
 use crate::dsp::resample::decimate;
 use crate::ingest::file::{Recording, Sourced, read_recording};
 use crate::monitor::report::MatchView;
@@ -586,7 +586,7 @@ fn analyse_one(
         print!("{}", header_text(p, bearing, args.rpm_near.is_some()));
     }
     for (bi, &(a, b)) in blocks.iter().enumerate() {
-        let report = analyzer.analyze_with(&p.samples[a..b], fs, speed, bearing, None);
+        let report = analyzer.analyze(Window::with_speed(&p.samples[a..b], fs, speed, bearing));
         classes.push(report.verdict.class);
         let matched = MatchOutcome::of(library, &args.library, &p.bearing.value, &report);
         if args.json {

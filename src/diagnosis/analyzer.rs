@@ -25,7 +25,8 @@ pub struct Settings {
     pub kurtogram_max_level: u32,
     /// Samples of the block (from its middle) that the kurtogram reads (default 65536).
     pub kurtogram_samples: usize,
-    /// A fixed demodulation band, Hz, instead of the kurtogram's choice.
+    /// A fixed demodulation band, Hz, for every window instead of the kurtogram's choice
+    /// (the command line's `--band`); a window's own band ([`Window::band`]) comes first.
     pub fixed_band_hz: Option<(f64, f64)>,
     /// Family-wise false-alarm probability for calling a line significant, before the
     /// correction for the number of lines and bands tried (default 0.001: a monitor that
@@ -160,67 +161,30 @@ impl Analyzer {
         1.1 * need.iter().cloned().fold(0.0, f64::max) / 0.9
     }
 
-    /// Analyses one block `x` sampled at `fs_hz`, of a machine turning at `shaft_hz`,
-    /// watched on `bearing`.
-    pub fn analyze(
-        &mut self,
-        x: &[f32],
-        fs_hz: f64,
-        shaft_hz: f64,
-        bearing: &BearingGeometry,
-    ) -> Report {
-        self.analyze_reusing(x, fs_hz, shaft_hz, bearing, None)
-    }
-
-    /// As [`Analyzer::analyze`], but with the kurtogram of an earlier window of the same
-    /// channel instead of a new one (when it is given): the demodulation band is refreshed
-    /// every few windows, not every window (the band moves slowly with the machine). A
-    /// kurtogram computed for another sample rate is not reused.
-    pub fn analyze_reusing(
-        &mut self,
-        x: &[f32],
-        fs_hz: f64,
-        shaft_hz: f64,
-        bearing: &BearingGeometry,
-        reuse: Option<&Kurtogram>,
-    ) -> Report {
-        self.analyze_with(x, fs_hz, Speed::Known(shaft_hz), bearing, reuse)
-    }
-
-    /// The whole analysis, with the shaft speed either known or estimated from the
-    /// block's own spectrum (the shaft-harmonic comb near a nominal speed; the nominal
-    /// speed when no comb stands out, said in [`Report::speed_note`]), and optionally the
-    /// kurtogram of an earlier window (see [`Analyzer::analyze_reusing`]).
-    pub fn analyze_with(
-        &mut self,
-        x: &[f32],
-        fs_hz: f64,
-        speed: Speed,
-        bearing: &BearingGeometry,
-        reuse: Option<&Kurtogram>,
-    ) -> Report {
-        self.analyze_block(Block::Shared(x), fs_hz, speed, bearing, reuse)
-    }
-
-    /// As [`Analyzer::analyze_with`], for a block the caller has no further use for: its
-    /// buffer becomes the buffer of the block's transform and is left holding scratch,
-    /// which saves copying the block (a quarter of a megabyte a window in the daemon).
-    /// A block longer than `kurtogram_samples` is read again by the kurtogram, so it is
-    /// copied as `analyze_with` copies it and left as it was. The report is the same.
-    pub fn analyze_consuming(
-        &mut self,
-        x: &mut [f32],
-        fs_hz: f64,
-        speed: Speed,
-        bearing: &BearingGeometry,
-        reuse: Option<&Kurtogram>,
-    ) -> Report {
-        let block = if x.len() > self.settings.kurtogram_samples {
-            Block::Shared(x)
-        } else {
-            Block::Consumed(x)
+    /// Analyses one window: its statistics, whitening, the kurtogram (or the one the
+    /// window reuses), the envelope spectra of the candidate bands, the line checks, the
+    /// class evidence and the verdict.
+    ///
+    /// A window whose samples were handed over ([`Window::consuming`]) lends its buffer
+    /// to the transform and is left holding scratch, which saves copying the block (a
+    /// quarter of a megabyte a window in the daemon); a window longer than
+    /// `kurtogram_samples` is read again by the kurtogram, so it is copied and left as it
+    /// was. The report is the same either way.
+    pub fn analyze(&mut self, window: Window<'_>) -> Report {
+        let Window {
+            samples,
+            fs_hz,
+            speed,
+            bearing,
+            reuse,
+            fixed_band_hz,
+        } = window;
+        let block = match samples {
+            Block::Consumed(x) if x.len() > self.settings.kurtogram_samples => Block::Shared(x),
+            b => b,
         };
-        self.analyze_block(block, fs_hz, speed, bearing, reuse)
+        let band = fixed_band_hz.or(self.settings.fixed_band_hz);
+        self.analyze_block(block, fs_hz, speed, bearing, reuse, band)
     }
 
     fn analyze_block(
@@ -230,6 +194,7 @@ impl Analyzer {
         speed: Speed,
         bearing: &BearingGeometry,
         reuse: Option<&Kurtogram>,
+        fixed_band_hz: Option<(f64, f64)>,
     ) -> Report {
         let nominal = match speed {
             Speed::Known(v) => v,
@@ -319,7 +284,7 @@ impl Analyzer {
             kurtosis: 0.0,
         };
         let mut candidates: Vec<(&'static str, Band)> = Vec::new();
-        if let Some((lo, hi)) = self.settings.fixed_band_hz {
+        if let Some((lo, hi)) = fixed_band_hz {
             candidates.push((
                 "fixed",
                 Band {
@@ -439,8 +404,77 @@ impl Analyzer {
     }
 }
 
+/// One window to analyse: its samples, sample rate, shaft speed and bearing, and what
+/// the caller keeps between windows (a kurtogram to reuse) or fixes per channel (a
+/// demodulation band).
+pub struct Window<'a> {
+    samples: Block<'a>,
+    fs_hz: f64,
+    speed: Speed,
+    bearing: &'a BearingGeometry,
+    reuse: Option<&'a Kurtogram>,
+    fixed_band_hz: Option<(f64, f64)>,
+}
+
+impl<'a> Window<'a> {
+    /// The samples `x`, sampled at `fs_hz`, of a machine turning at `shaft_hz`, watched
+    /// on `bearing`.
+    pub fn new(x: &'a [f32], fs_hz: f64, shaft_hz: f64, bearing: &'a BearingGeometry) -> Self {
+        Window::with_speed(x, fs_hz, Speed::Known(shaft_hz), bearing)
+    }
+
+    /// As [`Window::new`], with the shaft speed either known or estimated from the
+    /// block's own spectrum (the shaft-harmonic comb near a nominal speed; the nominal
+    /// speed when no comb stands out, said in [`Report::speed_note`]).
+    pub fn with_speed(
+        x: &'a [f32],
+        fs_hz: f64,
+        speed: Speed,
+        bearing: &'a BearingGeometry,
+    ) -> Self {
+        Window {
+            samples: Block::Shared(x),
+            fs_hz,
+            speed,
+            bearing,
+            reuse: None,
+            fixed_band_hz: None,
+        }
+    }
+
+    /// As [`Window::with_speed`], for samples the caller has no further use for (see
+    /// [`Analyzer::analyze`]).
+    pub fn consuming(
+        x: &'a mut [f32],
+        fs_hz: f64,
+        speed: Speed,
+        bearing: &'a BearingGeometry,
+    ) -> Self {
+        Window {
+            samples: Block::Consumed(x),
+            ..Window::with_speed(&[], fs_hz, speed, bearing)
+        }
+    }
+
+    /// With the kurtogram of an earlier window of the same channel instead of a new one
+    /// (when it is given): the demodulation band is refreshed every few windows, not
+    /// every window (the band moves slowly with the machine). A kurtogram computed for
+    /// another sample rate is not reused.
+    pub fn reusing(mut self, kurtogram: Option<&'a Kurtogram>) -> Self {
+        self.reuse = kurtogram;
+        self
+    }
+
+    /// With a fixed demodulation band, Hz, instead of the kurtogram's choice (when it is
+    /// given).
+    pub fn band(mut self, band_hz: Option<(f64, f64)>) -> Self {
+        self.fixed_band_hz = band_hz;
+        self
+    }
+}
+
 /// The samples an analysis reads: borrowed, or handed over to serve as the buffer of
-/// the transform (see [`Analyzer::analyze_consuming`]).
+/// the transform (see [`Analyzer::analyze`]).
 enum Block<'a> {
     Shared(&'a [f32]),
     Consumed(&'a mut [f32]),
@@ -630,7 +664,12 @@ mod tests {
 
     fn verdict(x: &[f32], bearing: &str) -> Report {
         let cat = Catalogue::builtin();
-        Analyzer::new(Settings::default()).analyze(x, FS, SHAFT_HZ, cat.get(bearing).unwrap())
+        Analyzer::new(Settings::default()).analyze(Window::new(
+            x,
+            FS,
+            SHAFT_HZ,
+            cat.get(bearing).unwrap(),
+        ))
     }
 
     #[test]
@@ -681,7 +720,7 @@ mod tests {
             let bearing = cat.get(name).unwrap();
             for _ in 0..400 {
                 let x: Vec<f32> = (0..len).map(|_| rng.normal() as f32).collect();
-                let r = analyzer.analyze(&x, fs, rpm / 60.0, bearing);
+                let r = analyzer.analyze(Window::new(&x, fs, rpm / 60.0, bearing));
                 if r.verdict.class != FaultClass::Normal {
                     misses.push(format!("{name} {rpm} r/min: {}", r.verdict.summary()));
                 }
@@ -824,9 +863,9 @@ mod tests {
         // Within kurtogram_samples (the daemon's case) the block is overwritten; beyond it
         // the kurtogram reads the block again, so it is copied and left whole.
         for len in [65_536usize, 120_000] {
-            let want = a.analyze_with(&x[..len], FS, Speed::Known(SHAFT_HZ), b, None);
+            let want = a.analyze(Window::new(&x[..len], FS, SHAFT_HZ, b));
             let mut block = x[..len].to_vec();
-            let got = a.analyze_consuming(&mut block, FS, Speed::Known(SHAFT_HZ), b, None);
+            let got = a.analyze(Window::consuming(&mut block, FS, Speed::Known(SHAFT_HZ), b));
             assert_eq!(json(&got), json(&want), "block of {len}");
             assert_eq!(
                 block == x[..len],
@@ -842,19 +881,19 @@ mod tests {
         let f = b.orders().at(SHAFT_HZ);
         let x = fault(f.bpfi_hz, SHAFT_HZ, 0.8, 2);
         let mut a = Analyzer::new(Settings::default());
-        let fresh = a.analyze(&x, FS, SHAFT_HZ, b);
+        let fresh = a.analyze(Window::new(&x, FS, SHAFT_HZ, b));
         let k = fresh.kurtogram.clone().unwrap();
         let before = a.transforms();
-        let reused = a.analyze_reusing(&x, FS, SHAFT_HZ, b, Some(&k));
+        let reused = a.analyze(Window::new(&x, FS, SHAFT_HZ, b).reusing(Some(&k)));
         let cheap = a.transforms() - before;
         assert_eq!(reused.verdict.class, fresh.verdict.class);
         assert_eq!(reused.verdict.score, fresh.verdict.score);
         let before = a.transforms();
-        a.analyze(&x, FS, SHAFT_HZ, b);
+        a.analyze(Window::new(&x, FS, SHAFT_HZ, b));
         let full = a.transforms() - before;
         assert!(cheap < full, "reuse {cheap} transforms, fresh {full}");
         // At half the rate the old tree's bands reach past Nyquist: computed anew.
-        let r = a.analyze_reusing(&x[..60_000], FS / 2.0, SHAFT_HZ / 2.0, b, Some(&k));
+        let r = a.analyze(Window::new(&x[..60_000], FS / 2.0, SHAFT_HZ / 2.0, b).reusing(Some(&k)));
         let top = |k: &Kurtogram| k.cells.iter().map(|c| c.band.hi_hz).fold(0.0, f64::max);
         assert_eq!(top(&k), FS / 2.0);
         assert_eq!(top(r.kurtogram.as_ref().unwrap()), FS / 4.0);

@@ -60,6 +60,6 @@ pub mod rules;
 pub mod speed;
 pub mod verdict;
 
-pub use analyzer::{Analyzer, Report, Settings, Speed};
+pub use analyzer::{Analyzer, Report, Settings, Speed, Window};
 pub use lines::{LineCheck, LineKind};
 pub use verdict::{ClassEvidence, FaultClass, Reason, Verdict};

@@ -16,7 +16,7 @@ pub mod report;
 
 use crate::bearing::{BearingGeometry, Catalogue};
 use crate::config::{ServeConfig, SpeedSource};
-use crate::diagnosis::{Analyzer, Settings, Speed};
+use crate::diagnosis::{Analyzer, Settings, Speed, Window};
 use crate::dsp::spectrum::amplitude_spectrum;
 use crate::dsp::{FftEngine, Kurtogram};
 use crate::ingest::frame::{ChannelRing, StreamSpec};
@@ -1013,7 +1013,6 @@ impl WindowAnalysis {
                 "estimated",
             ),
         };
-        self.analyzer.settings.fixed_band_hz = c.band_hz.map(|b| (b[0], b[1]));
         let mut kept = c.kept.lock().unwrap_or_else(|p| p.into_inner());
         let late = block
             .arrived_ns
@@ -1030,9 +1029,11 @@ impl WindowAnalysis {
         // The window's buffer is refilled before the next window: the analysis may use
         // it as its transform buffer rather than copy it.
         let window_samples = buf.len();
-        let r = self
-            .analyzer
-            .analyze_consuming(buf, fs, speed, &c.bearing, reuse);
+        let r = self.analyzer.analyze(
+            Window::consuming(buf, fs, speed, &c.bearing)
+                .reusing(reuse)
+                .band(c.band_hz.map(|b| (b[0], b[1]))),
+        );
         if reused {
             kept.age_windows += 1;
         } else {

@@ -10,7 +10,7 @@ use super::library::{
 use super::spec::LibrarySpec;
 use super::vector::evidence_of;
 use crate::bearing::{BearingGeometry, Catalogue};
-use crate::diagnosis::Analyzer;
+use crate::diagnosis::{Analyzer, Window};
 use crate::sim::params::RawParams;
 use crate::sim::{self, Params, ParamsError};
 use std::path::Path;
@@ -263,7 +263,7 @@ fn run_job(
     job: &Job,
 ) -> Result<Signature, String> {
     let (x, rate_hz) = record(params)?;
-    let report = analyzer.analyze(&x, rate_hz, job.rpm / 60.0, geometry);
+    let report = analyzer.analyze(Window::new(&x, rate_hz, job.rpm / 60.0, geometry));
     let (evidence, threshold) = evidence_of(&report);
     Ok(Signature {
         rpm: job.rpm,

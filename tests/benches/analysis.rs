@@ -22,7 +22,7 @@
 
 use criterion::{Criterion, criterion_group};
 use rotorwatch::bearing::{BearingGeometry, Catalogue};
-use rotorwatch::diagnosis::{Analyzer, Report, Settings, Speed};
+use rotorwatch::diagnosis::{Analyzer, Report, Settings, Speed, Window};
 use rotorwatch::dsp::test_util::impulse_train;
 use rotorwatch::dsp::{Complex32, FftEngine, Kurtogram, Transform};
 use rotorwatch::ingest::file::read_recording;
@@ -91,7 +91,8 @@ fn steady_window(
 ) -> usize {
     buf.clear();
     buf.extend_from_slice(x);
-    let r = analyzer.analyze_consuming(buf, fs, Speed::Known(shaft_hz), bearing, Some(k));
+    let r = analyzer
+        .analyze(Window::consuming(buf, fs, Speed::Known(shaft_hz), bearing).reusing(Some(k)));
     let env = r.chosen_band().map(|b| envelope_view(&b.ses));
     let lines = lines_view(&r);
     black_box(&r);
@@ -173,23 +174,25 @@ fn bench(c: &mut Criterion) {
     let bearing = cat.get("cwru-6205").unwrap().clone();
     let mut analyzer = Analyzer::new(Settings::default());
     // Warm the plans so that planning is not timed.
-    let r = analyzer.analyze(&x, fs, shaft_hz, &bearing);
+    let r = analyzer.analyze(Window::new(&x, fs, shaft_hz, &bearing));
     eprintln!(
         "{name}: {} samples, verdict: {}",
         x.len(),
         r.verdict.summary()
     );
     c.bench_function("analyze whole CWRU record (121k samples)", |b| {
-        b.iter(|| black_box(analyzer.analyze(black_box(&x), fs, shaft_hz, &bearing)))
+        b.iter(|| black_box(analyzer.analyze(Window::new(black_box(&x), fs, shaft_hz, &bearing))))
     });
 
     // One daemon window: 65,536 samples.
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut analyzer, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut analyzer, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     let mut group = c.benchmark_group("window 65536");
     group.bench_function("analysis", |b| {
-        b.iter(|| black_box(analyzer.analyze(black_box(w), fs, shaft_hz, &bearing)))
+        b.iter(|| black_box(analyzer.analyze(Window::new(black_box(w), fs, shaft_hz, &bearing))))
     });
     let mut fft = FftEngine::new();
     let (mut real, mut spec) = (Vec::new(), Vec::new());
@@ -202,16 +205,16 @@ fn bench(c: &mut Criterion) {
     // The daemon's steady state: 25.6 kHz, kurtogram reused.
     let (dx, dfs, dshaft) = daemon_window(&bearing);
     let k = analyzer
-        .analyze(&dx, dfs, dshaft, &bearing)
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
         .kurtogram
         .unwrap();
-    let r = analyzer.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k));
+    let r = analyzer.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&k)));
     eprintln!(
         "daemon window (65536 samples at 25.6 kHz, kurtogram reused): verdict: {}",
         r.verdict.summary()
     );
     let log = transforms_of(&mut analyzer, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&k)))
     });
     c.bench_function(
         "time-domain statistics of one window (65536 samples)",
@@ -255,7 +258,7 @@ fn measured_record(
     k: usize,
 ) {
     for _ in 0..k {
-        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+        black_box(a.analyze(Window::new(black_box(x), fs, shaft_hz, b)));
     }
 }
 
@@ -269,7 +272,7 @@ fn measured_window(
     k: usize,
 ) {
     for _ in 0..k {
-        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+        black_box(a.analyze(Window::new(black_box(x), fs, shaft_hz, b)));
     }
 }
 
@@ -311,20 +314,25 @@ fn repeat(k: usize) {
     let cat = Catalogue::builtin();
     let bearing = cat.get("cwru-6205").unwrap().clone();
     let mut a = Analyzer::new(Settings::default());
-    a.analyze(&x, fs, shaft_hz, &bearing);
+    a.analyze(Window::new(&x, fs, shaft_hz, &bearing));
     measured_record(&mut a, &x, fs, shaft_hz, &bearing, k);
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut a, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut a, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     measured_window(&mut a, w, fs, shaft_hz, &bearing, k);
     let mut fft = FftEngine::new();
     measured_bare_ffts(&mut fft, &log, 1);
     measured_bare_ffts(&mut fft, &log, k);
     let (dx, dfs, dshaft) = daemon_window(&bearing);
-    let kg = a.analyze(&dx, dfs, dshaft, &bearing).kurtogram.unwrap();
+    let kg = a
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
+        .kurtogram
+        .unwrap();
     eprintln!("daemon window:");
     transforms_of(&mut a, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&kg))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&kg)))
     });
     measured_steady(&mut a, &dx, dfs, dshaft, &bearing, &kg, k);
 }
@@ -374,22 +382,27 @@ fn ratios(pairs: usize) {
     let mut a = Analyzer::new(Settings::default());
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut a, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut a, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     let mut fft = FftEngine::new();
     let (mut real, mut spec) = (Vec::new(), Vec::new());
     paired(
         &format!("window 65536 of {name}"),
         pairs,
         || {
-            black_box(a.analyze(black_box(w), fs, shaft_hz, &bearing));
+            black_box(a.analyze(Window::new(black_box(w), fs, shaft_hz, &bearing)));
         },
         || replay(&mut fft, black_box(&log), &mut real, &mut spec),
     );
     let (dx, dfs, dshaft) = daemon_window(&bearing);
-    let kg = a.analyze(&dx, dfs, dshaft, &bearing).kurtogram.unwrap();
+    let kg = a
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
+        .kurtogram
+        .unwrap();
     eprintln!("daemon window:");
     let log = transforms_of(&mut a, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&kg))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&kg)))
     });
     let mut buf = Vec::new();
     paired(

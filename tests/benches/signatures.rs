@@ -8,7 +8,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, Settings};
+use rotorwatch::diagnosis::{Analyzer, Settings, Window};
 use rotorwatch::signatures::{
     BuildRequest, Library, LibrarySpec, SignatureClass, build, simulate_record,
 };
@@ -71,7 +71,7 @@ fn bench(c: &mut Criterion) {
         77,
     )
     .unwrap();
-    let report = Analyzer::new(Settings::default()).analyze(&x, fs, 1745.0 / 60.0, b);
+    let report = Analyzer::new(Settings::default()).analyze(Window::new(&x, fs, 1745.0 / 60.0, b));
     let m = lib.match_report("cwru-6205", &report).unwrap();
     eprintln!("the benched match: {}", m.summary);
     c.bench_function("match one report (cwru-6205, 1745 r/min)", |bn| {

@@ -4,7 +4,7 @@
 //! `common`, which would then carry these unused).
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Window};
 use rotorwatch::dsp::resample::decimate;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
@@ -94,5 +94,5 @@ pub fn analyse(
         _ => (ch.samples.clone(), fs),
     };
     let cat = Catalogue::builtin();
-    analyzer.analyze(&x, fs, rpm / 60.0, cat.get(bearing).unwrap())
+    analyzer.analyze(Window::new(&x, fs, rpm / 60.0, cat.get(bearing).unwrap()))
 }

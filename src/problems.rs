@@ -113,7 +113,7 @@ mod tests {
         p.finite("dt", f64::NAN);
         p.non_negative("damping", 0.0, "damping");
         p.push("channels[1].stream", "names no stream".into());
-        assert_eq!(p.len(), 4);
+        assert_eq!(p.len(), 3);
         assert_eq!(
             p.to_string(),
             "rotor.M_r[2]: mass must be positive, got -3\ndt: must be a finite number, got NaN\n\

@@ -412,8 +412,10 @@ fn read_table(input: impl Read) -> Result<Table, ReadErrorKind> {
             table.finish()
         }
         Sep::Byte(b) => {
-            // The parser skips blank and comment lines without counting them: the lines
-            // are counted here, from the byte offsets where its records start.
+            // The parser skips blank and comment lines without counting them, and a
+            // record's start offset lies before the blank lines it skipped: the lines are
+            // counted here, from the offset where each record ends (a row spanning lines
+            // in a quoted cell is named by its last line).
             let newlines = LineStarts::default();
             let mut reader = ::csv::ReaderBuilder::new()
                 .delimiter(b)
@@ -446,7 +448,7 @@ fn read_table(input: impl Read) -> Result<Table, ReadErrorKind> {
                         });
                     }
                 }
-                let no = record.position().map_or(lines.line, |p| lines.at(p.byte()));
+                let no = lines.at(reader.position().byte().saturating_sub(1));
                 let lead = record.get(0).unwrap_or("").trim();
                 if (record.len() <= 1 && lead.is_empty()) || lead.starts_with('#') {
                     continue;

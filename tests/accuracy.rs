@@ -15,7 +15,7 @@
 //! from the 12 kHz fault records by its rate alone).
 
 use rotorwatch::bearing::Catalogue;
-use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings};
+use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Settings, Window};
 use rotorwatch::dsp::resample::lowpass_fir;
 use rotorwatch::ingest::file::read_recording;
 use std::collections::BTreeMap;
@@ -287,7 +287,12 @@ fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
             here.verdict.class.id()
         );
         for (i, (y, factor)) in [(&x2, 2.0), (&x4, 4.0)].into_iter().enumerate() {
-            let there = analyzer.analyze(y, factor * fs, rpm / 60.0, cat.get(bearing).unwrap());
+            let there = analyzer.analyze(Window::new(
+                y,
+                factor * fs,
+                rpm / 60.0,
+                cat.get(bearing).unwrap(),
+            ));
             let v = there.verdict.class;
             if v == here.verdict.class {
                 same[i] += 1;
@@ -328,13 +333,7 @@ fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
     let n = 2 * x.len();
     let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
     let sigma = 1e-4 * rms;
-    let mut state = 0x9E37_79B9_7F4A_7C15u64 ^ seed;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
+    let mut rng = rotorwatch::rng::Rng::new(seed);
     (0..n)
         .map(|j| {
             // Output j sums h[k]·s[j + mid − k] over the stuffed input s, whose odd
@@ -351,7 +350,7 @@ fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
                 }
                 k += 2;
             }
-            let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+            let g = rng.normal();
             (2.0 * acc + sigma * g) as f32
         })
         .collect()
@@ -414,12 +413,12 @@ fn ims_flat_snapshots_are_no_signal_not_healthy() {
         .chunks_exact(20_480)
         .map(|block| {
             analyzer
-                .analyze(
+                .analyze(Window::new(
                     block,
                     fs,
                     num(row, "rpm") / 60.0,
                     cat.get("ims-za2115").unwrap(),
-                )
+                ))
                 .verdict
                 .class
         })

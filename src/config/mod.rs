@@ -32,7 +32,6 @@
 use crate::alarms::rules::RuleSpec;
 use crate::bearing::Catalogue;
 use serde::{Deserialize, Serialize};
-use std::fmt;
 use std::path::PathBuf;
 
 /// The whole configuration of one daemon.
@@ -191,13 +190,8 @@ impl Default for HistoryConfig {
 impl HistoryConfig {
     /// Every problem of the table, with key paths under `history.`.
     pub fn validate(&self) -> Vec<Problem> {
-        let mut out = Vec::new();
-        let mut bad = |k: &str, message: String| {
-            out.push(Problem {
-                path: format!("history.{k}"),
-                message,
-            })
-        };
+        let mut out = Problems::new();
+        let mut bad = |k: &str, message: String| out.push(format!("history.{k}"), message);
         if self.database.as_os_str().is_empty() {
             bad("database", "must not be empty".into());
         }
@@ -306,7 +300,7 @@ impl HistoryConfig {
                 format!("{}; must be from 0.1 to 86400 s", self.retention_every_s),
             );
         }
-        out
+        out.into_vec()
     }
 }
 
@@ -482,7 +476,7 @@ pub struct TokenConfig {
     pub rights: Vec<String>,
 }
 
-fn default_data_dir() -> PathBuf {
+pub(crate) fn default_data_dir() -> PathBuf {
     PathBuf::from("rotorwatch-data")
 }
 
@@ -652,7 +646,7 @@ pub enum StreamMode {
     Burst,
 }
 
-fn default_max_burst() -> u32 {
+pub(crate) fn default_max_burst() -> u32 {
     262_144
 }
 
@@ -671,7 +665,7 @@ impl StreamConfig {
 fn default_max_frame() -> u32 {
     65_536
 }
-fn default_stale_ms() -> u64 {
+pub(crate) fn default_stale_ms() -> u64 {
     2_000
 }
 
@@ -778,20 +772,7 @@ impl ChannelConfig {
     }
 }
 
-/// One problem of a configuration, at a key path.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Problem {
-    /// Where: `channels[1].speed.rpm`.
-    pub path: String,
-    /// What is wrong and what would be right.
-    pub message: String,
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.path, self.message)
-    }
-}
+pub use crate::problems::{Problem, Problems};
 
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -832,58 +813,6 @@ impl ServeConfig {
         }
     }
 
-    /// The demo: one stream `stream` of two channels of the paper's compressor rotor at
-    /// 600 r/min, sampled at 25.6 kHz, with the tachometer in the header. Channel 0 stays
-    /// healthy; channel 1's bearing develops a ball defect.
-    pub fn demo(stream: &str) -> ServeConfig {
-        let channel = |id: &str, index: u32| ChannelConfig {
-            id: id.into(),
-            stream: stream.into(),
-            index,
-            machine: "demo-compressor".into(),
-            bearing: "paper".into(),
-            unit: Unit::MetresPerSecondSquared,
-            scale: 1.0,
-            speed: SpeedSource::Tachometer {
-                fallback_rpm: Some(600.0),
-            },
-            band_hz: None,
-            site: "demo-site".into(),
-            point: if index == 0 {
-                "DE bearing"
-            } else {
-                "NDE bearing"
-            }
-            .into(),
-            direction: "radial".into(),
-        };
-        ServeConfig {
-            data_dir: default_data_dir(),
-            http: HttpConfig::default(),
-            analysis: AnalysisConfig::default(),
-            streams: vec![StreamConfig {
-                name: stream.into(),
-                channels: 2,
-                sample_rate_hz: Some(25_600.0),
-                max_frame_samples: 4096,
-                stale_after_ms: default_stale_ms(),
-                mode: StreamMode::Continuous,
-                burst_period_s: None,
-                max_burst_samples: default_max_burst(),
-            }],
-            channels: vec![channel("demo-healthy", 0), channel("demo-ball", 1)],
-            alarms: AlarmsConfig::default(),
-            // The demo rotor turns at 600 r/min: a grid around it is built in seconds.
-            signatures: crate::signatures::LibrarySpec {
-                rpm_from: 540.0,
-                rpm_to: 660.0,
-                rpm_step: 60.0,
-                ..crate::signatures::LibrarySpec::default()
-            },
-            history: HistoryConfig::default(),
-        }
-    }
-
     /// The stream named `name`.
     pub fn stream(&self, name: &str) -> Option<&StreamConfig> {
         self.streams.iter().find(|s| s.name == name)
@@ -891,8 +820,8 @@ impl ServeConfig {
 
     /// Every problem of the configuration, in key order.
     pub fn validate(&self, catalogue: &Catalogue) -> Vec<Problem> {
-        let mut out = Vec::new();
-        let mut bad = |path: String, message: String| out.push(Problem { path, message });
+        let mut out = Problems::new();
+        let mut bad = |path: String, message: String| out.push(path, message);
         if self.data_dir.as_os_str().is_empty() {
             bad("data_dir".into(), "must not be empty".into());
         }
@@ -1176,9 +1105,8 @@ impl ServeConfig {
                 check_band(&mut bad, &p("band_hz"), b);
             }
         }
-        for problem in self.signatures.validate("signatures.") {
-            let (path, message) = problem.split_once(": ").unwrap_or(("signatures", &problem));
-            bad(path.to_string(), message.to_string());
+        for problem in self.signatures.validate("signatures.").into_vec() {
+            bad(problem.path, problem.message);
         }
         for problem in self.history.validate() {
             bad(problem.path, problem.message);
@@ -1188,8 +1116,8 @@ impl ServeConfig {
             bad("alarms.database".into(), "must not be empty".into());
         }
         for (i, r) in al.rules.iter().enumerate() {
-            for (path, message) in r.validate(&format!("alarms.rules[{i}]")) {
-                bad(path, message);
+            for problem in r.validate(&format!("alarms.rules[{i}]")).into_vec() {
+                bad(problem.path, problem.message);
             }
             if al.rules[..i].iter().any(|o| o.name == r.name) {
                 bad(
@@ -1348,7 +1276,7 @@ impl ServeConfig {
                 }
             }
         }
-        out
+        out.into_vec()
     }
 }
 
@@ -1572,13 +1500,5 @@ speed = { source = "estimate", nominal_rpm = 1800 }
             panic!("accepted");
         };
         assert_eq!(p.len(), 2);
-    }
-
-    #[test]
-    fn the_demo_is_valid() {
-        assert_eq!(
-            ServeConfig::demo("demo-1").validate(&Catalogue::builtin()),
-            vec![]
-        );
     }
 }

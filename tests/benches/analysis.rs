@@ -22,11 +22,12 @@
 
 use criterion::{Criterion, criterion_group};
 use rotorwatch::bearing::{BearingGeometry, Catalogue};
-use rotorwatch::diagnosis::{Analyzer, Report, Settings, Speed};
-use rotorwatch::dsp::test_util::{Lcg, impulse_train};
+use rotorwatch::diagnosis::{Analyzer, Report, Settings, Speed, Window};
+use rotorwatch::dsp::test_util::impulse_train;
 use rotorwatch::dsp::{Complex32, FftEngine, Kurtogram, Transform};
 use rotorwatch::ingest::file::read_recording;
 use rotorwatch::monitor::report::{envelope_view, lines_view};
+use rotorwatch::rng::Rng;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
@@ -62,7 +63,7 @@ fn record() -> (Vec<f32>, f64, f64, &'static str) {
 fn daemon_window(bearing: &BearingGeometry) -> (Vec<f32>, f64, f64) {
     let (fs, shaft_hz) = (25_600.0, 30.0);
     let bpfo = bearing.orders().at(shaft_hz).bpfo_hz;
-    let mut rng = Lcg::new(17);
+    let mut rng = Rng::new(17);
     let x = impulse_train(fs, 65_536, bpfo, 3_000.0, 0.03, 0.0, 5)
         .iter()
         .enumerate()
@@ -90,7 +91,8 @@ fn steady_window(
 ) -> usize {
     buf.clear();
     buf.extend_from_slice(x);
-    let r = analyzer.analyze_consuming(buf, fs, Speed::Known(shaft_hz), bearing, Some(k));
+    let r = analyzer
+        .analyze(Window::consuming(buf, fs, Speed::Known(shaft_hz), bearing).reusing(Some(k)));
     let env = r.chosen_band().map(|b| envelope_view(&b.ses));
     let lines = lines_view(&r);
     black_box(&r);
@@ -138,9 +140,9 @@ fn transforms_of(analyzer: &mut Analyzer, run: impl Fn(&mut Analyzer) -> Report)
 /// the separation of the two spectra) beside realfft's, at the lengths an analysis uses.
 fn bench_real_fft(c: &mut Criterion) {
     use realfft::RealFftPlanner;
-    let mut lcg = Lcg::new(5);
+    let mut rng = Rng::new(5);
     for n in [65_536usize, 16_384, 120_960] {
-        let x: Vec<f32> = (0..n).map(|_| lcg.normal() as f32).collect();
+        let x: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
         let mut group = c.benchmark_group(format!("real FFT of {n} samples"));
         let (mut input, mut out) = (x.clone(), vec![Complex32::new(0.0, 0.0); n / 2 + 1]);
         let mut fft = FftEngine::new();
@@ -172,23 +174,25 @@ fn bench(c: &mut Criterion) {
     let bearing = cat.get("cwru-6205").unwrap().clone();
     let mut analyzer = Analyzer::new(Settings::default());
     // Warm the plans so that planning is not timed.
-    let r = analyzer.analyze(&x, fs, shaft_hz, &bearing);
+    let r = analyzer.analyze(Window::new(&x, fs, shaft_hz, &bearing));
     eprintln!(
         "{name}: {} samples, verdict: {}",
         x.len(),
         r.verdict.summary()
     );
     c.bench_function("analyze whole CWRU record (121k samples)", |b| {
-        b.iter(|| black_box(analyzer.analyze(black_box(&x), fs, shaft_hz, &bearing)))
+        b.iter(|| black_box(analyzer.analyze(Window::new(black_box(&x), fs, shaft_hz, &bearing))))
     });
 
     // One daemon window: 65,536 samples.
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut analyzer, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut analyzer, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     let mut group = c.benchmark_group("window 65536");
     group.bench_function("analysis", |b| {
-        b.iter(|| black_box(analyzer.analyze(black_box(w), fs, shaft_hz, &bearing)))
+        b.iter(|| black_box(analyzer.analyze(Window::new(black_box(w), fs, shaft_hz, &bearing))))
     });
     let mut fft = FftEngine::new();
     let (mut real, mut spec) = (Vec::new(), Vec::new());
@@ -201,23 +205,23 @@ fn bench(c: &mut Criterion) {
     // The daemon's steady state: 25.6 kHz, kurtogram reused.
     let (dx, dfs, dshaft) = daemon_window(&bearing);
     let k = analyzer
-        .analyze(&dx, dfs, dshaft, &bearing)
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
         .kurtogram
         .unwrap();
-    let r = analyzer.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k));
+    let r = analyzer.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&k)));
     eprintln!(
         "daemon window (65536 samples at 25.6 kHz, kurtogram reused): verdict: {}",
         r.verdict.summary()
     );
     let log = transforms_of(&mut analyzer, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&k))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&k)))
     });
     c.bench_function(
         "time-domain statistics of one window (65536 samples)",
         |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&dx)))),
     );
-    let mut lcg = Lcg::new(3);
-    let noise: Vec<f32> = (0..dx.len()).map(|_| lcg.normal() as f32).collect();
+    let mut rng = Rng::new(3);
+    let noise: Vec<f32> = (0..dx.len()).map(|_| rng.normal() as f32).collect();
     c.bench_function(
         "time-domain statistics of white noise (65536 samples)",
         |b| b.iter(|| black_box(rotorwatch::dsp::TimeStats::of(black_box(&noise)))),
@@ -254,7 +258,7 @@ fn measured_record(
     k: usize,
 ) {
     for _ in 0..k {
-        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+        black_box(a.analyze(Window::new(black_box(x), fs, shaft_hz, b)));
     }
 }
 
@@ -268,7 +272,7 @@ fn measured_window(
     k: usize,
 ) {
     for _ in 0..k {
-        black_box(a.analyze(black_box(x), fs, shaft_hz, b));
+        black_box(a.analyze(Window::new(black_box(x), fs, shaft_hz, b)));
     }
 }
 
@@ -310,20 +314,25 @@ fn repeat(k: usize) {
     let cat = Catalogue::builtin();
     let bearing = cat.get("cwru-6205").unwrap().clone();
     let mut a = Analyzer::new(Settings::default());
-    a.analyze(&x, fs, shaft_hz, &bearing);
+    a.analyze(Window::new(&x, fs, shaft_hz, &bearing));
     measured_record(&mut a, &x, fs, shaft_hz, &bearing, k);
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut a, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut a, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     measured_window(&mut a, w, fs, shaft_hz, &bearing, k);
     let mut fft = FftEngine::new();
     measured_bare_ffts(&mut fft, &log, 1);
     measured_bare_ffts(&mut fft, &log, k);
     let (dx, dfs, dshaft) = daemon_window(&bearing);
-    let kg = a.analyze(&dx, dfs, dshaft, &bearing).kurtogram.unwrap();
+    let kg = a
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
+        .kurtogram
+        .unwrap();
     eprintln!("daemon window:");
     transforms_of(&mut a, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&kg))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&kg)))
     });
     measured_steady(&mut a, &dx, dfs, dshaft, &bearing, &kg, k);
 }
@@ -373,22 +382,27 @@ fn ratios(pairs: usize) {
     let mut a = Analyzer::new(Settings::default());
     let w = &x[..65_536];
     eprintln!("one 65536-sample window of {name}:");
-    let log = transforms_of(&mut a, |a| a.analyze(w, fs, shaft_hz, &bearing));
+    let log = transforms_of(&mut a, |a| {
+        a.analyze(Window::new(w, fs, shaft_hz, &bearing))
+    });
     let mut fft = FftEngine::new();
     let (mut real, mut spec) = (Vec::new(), Vec::new());
     paired(
         &format!("window 65536 of {name}"),
         pairs,
         || {
-            black_box(a.analyze(black_box(w), fs, shaft_hz, &bearing));
+            black_box(a.analyze(Window::new(black_box(w), fs, shaft_hz, &bearing)));
         },
         || replay(&mut fft, black_box(&log), &mut real, &mut spec),
     );
     let (dx, dfs, dshaft) = daemon_window(&bearing);
-    let kg = a.analyze(&dx, dfs, dshaft, &bearing).kurtogram.unwrap();
+    let kg = a
+        .analyze(Window::new(&dx, dfs, dshaft, &bearing))
+        .kurtogram
+        .unwrap();
     eprintln!("daemon window:");
     let log = transforms_of(&mut a, |a| {
-        a.analyze_reusing(&dx, dfs, dshaft, &bearing, Some(&kg))
+        a.analyze(Window::new(&dx, dfs, dshaft, &bearing).reusing(Some(&kg)))
     });
     let mut buf = Vec::new();
     paired(

@@ -355,7 +355,10 @@ fn run(n: usize, rps: f64, a: &Args) -> bool {
         .unwrap()
         .port();
     let daemon = Command::new(BIN)
-        .args(["serve", "--config"])
+        // The steady state: a daemon without its library builds it in the background,
+        // a one-off simulation (about a core for a minute) that is not what is measured
+        // here; matching a report costs 2.9 µs (`cargo bench --bench signatures`).
+        .args(["serve", "--no-build-signatures", "--config"])
         .arg(&cfg_path)
         .args([
             "--bind",

@@ -10,7 +10,7 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_rotorwatch");
 
 /// The README's size limit, bytes.
-const MAX_README_BYTES: usize = 24_000;
+const MAX_README_BYTES: usize = 20_000;
 
 fn readme() -> String {
     std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md"))

@@ -391,7 +391,7 @@ fn target_dir() -> PathBuf {
         .join("viewer")
 }
 
-/// A page session in a fresh browser, with the error collector proven to work.
+/// A page target in a fresh browser, with the error collector proven to work.
 fn open_page(chromium: &Path) -> (Browser, String) {
     let mut b = Browser::launch(chromium);
     let target = b.call(None, "Target.createTarget", json!({"url": "about:blank"}));

@@ -33,7 +33,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 pub const SCHEDULER_TICK: Duration = Duration::from_millis(2);
 
 /// How long a continuous stream must be quiet before the samples that arrived after its
-/// last window get a window of their own: a stream that stops between hops would
+/// last window get a window of their own: a stream that ends between hops would
 /// otherwise leave its last samples unanalysed. Longer than any live frame cadence, so a
 /// running stream never gets an extra window.
 pub const TAIL_IDLE: Duration = Duration::from_secs(2);

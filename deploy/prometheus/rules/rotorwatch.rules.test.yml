@@ -77,7 +77,7 @@ tests:
               summary: "stream rig1 on host1:8080 sends no frames"
               description: "The DAQ publisher of stream rig1 has sent no good frame for its stale time, for over a minute: its channels are not analysed."
 
-  # Reports that stop: the last report's time stays put while time goes on.
+  # Reports that cease: the last report's time stays put while time goes on.
   - interval: 1m
     input_series:
       - series: 'rotorwatch_last_report_timestamp_seconds{instance="host1:8080",job="rotorwatch",channel="c1",machine="m1",bearing="6205"}'

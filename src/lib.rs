@@ -48,7 +48,8 @@
 //! - [`sim`]: the two-rotor / ball-bearing / gear-coupling model, solved by RK4.
 //! - [`signatures`]: the fault-signature library built from `sim`, its file format, and
 //!   matching a report against it.
-//! - [`config`]: the daemon's TOML schema, defaults and validation.
+//! - [`config`]: the daemon's TOML schema, defaults and validation (raw values read by
+//!   serde, then checked into typed ones, every problem at its key path).
 //! - [`alarms::rules`]: the alarm rules and their state machine.
 //! - [`rng`]: the one seeded random generator (simulation noise, test signals, jitter).
 //! - [`problems`]: the one collector of configuration problems, each at its key path.

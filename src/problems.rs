@@ -39,6 +39,8 @@ impl fmt::Display for Problems {
     }
 }
 
+impl std::error::Error for Problems {}
+
 impl Problems {
     /// No problems yet.
     pub fn new() -> Problems {

@@ -99,7 +99,7 @@ fn api_with(tokens: Vec<(String, String, Vec<String>)>, tweak: impl FnOnce(&mut 
     let db = cfg.data_dir.join("alarms.sqlite");
     let engine = AlarmEngine::start(
         Store::open(&db).unwrap(),
-        cfg.alarms.rules(),
+        cfg.alarms.rules().unwrap(),
         model.channels.clone(),
         model.streams.iter().map(|s| s.stats.clone()).collect(),
         Outlets {

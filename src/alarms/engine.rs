@@ -448,13 +448,9 @@ impl Engine {
             crest_factor: r.stats.crest_factor,
             kurtosis: r.stats.kurtosis,
             line_snr_db: snr,
-            verdict_class: r.verdict.class.id().to_string(),
+            verdict_class: r.verdict.class,
             verdict_strength: r.verdict.strength.map_or(0, |s| s.rank()),
-            match_class: r
-                .signature_match
-                .result
-                .as_ref()
-                .map(|m| m.best.id().to_string()),
+            match_class: r.signature_match.result.as_ref().map(|m| m.best),
             match_similarity: r
                 .signature_match
                 .result
@@ -551,10 +547,12 @@ impl Engine {
                 "{} on {}: verdict {} (strength {}){}",
                 tr.to.name(),
                 slot.view.channel,
-                o.verdict_class,
+                o.verdict_class.id(),
                 ["none", "weak", "clear", "strong"][usize::from(o.verdict_strength.min(3))],
                 match (&o.match_class, min_similarity) {
-                    (Some(c), _) => format!("; signature match {c} {:.2}", o.match_similarity),
+                    (Some(c), _) => {
+                        format!("; signature match {} {:.2}", c.id(), o.match_similarity)
+                    }
                     (None, Some(_)) => "; no signature match, so the verdict alone".into(),
                     (None, None) => String::new(),
                 }
@@ -694,7 +692,7 @@ impl Engine {
         for s in self.slots.iter_mut().filter(|s| s.channel == ci) {
             if matches!(
                 s.rule.spec.kind,
-                RuleKind::Baseline { .. } | RuleKind::Early { .. } | RuleKind::Trend { .. }
+                RuleKind::Baseline { .. } | RuleKind::Early(_) | RuleKind::Trend(_)
             ) {
                 s.rule.baseline = Default::default();
                 s.rule.early = Default::default();

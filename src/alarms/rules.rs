@@ -11,8 +11,13 @@
 //! level only after `on_delay` consecutive windows at or above it, and down only after
 //! `off_delay` consecutive windows below its current level (and, when latched, only once
 //! acknowledged). A window whose raw level equals the current one resets both counts.
+//!
+//! A rule is read in two steps: serde reads it as written ([`RawRuleSpec`], names as
+//! strings), and [`RawRuleSpec::typed`] checks every value, records each problem at its
+//! key path, and gives a [`RuleSpec`] whose indicators, supports, classes and strengths
+//! are values of their types. Everything past the configuration sees typed rules only.
 
-use crate::diagnosis::verdict::Strength;
+use crate::diagnosis::verdict::{FaultClass, Strength};
 use crate::problems::Problems;
 use serde::{Deserialize, Serialize};
 
@@ -284,12 +289,12 @@ pub struct Observation {
     pub kurtosis: f64,
     /// SNR of each family's fundamental, dB: ftf, bsf, 2xbsf, bpfo, bpfi.
     pub line_snr_db: [f64; 5],
-    /// The verdict's class id (`ball`, `inner_race`, ...).
-    pub verdict_class: String,
+    /// The verdict's class.
+    pub verdict_class: FaultClass,
     /// Its strength: 0 none, 1 weak, 2 clear, 3 strong.
     pub verdict_strength: u8,
-    /// The signature match's best class id, when a match was made.
-    pub match_class: Option<String>,
+    /// The signature match's best class, when a match was made.
+    pub match_class: Option<FaultClass>,
     /// Its similarity in [0, 1] (0 without a match).
     pub match_similarity: f64,
     /// The window had no signal (flat line, dead sensor).
@@ -360,6 +365,20 @@ impl Indicator {
         })
     }
 
+    /// The name it is parsed from ([`Indicator::parse`]).
+    pub fn name(self) -> String {
+        match self {
+            Indicator::VelocityRms => "velocity_rms_mm_s".into(),
+            Indicator::Rms => "rms_mps2".into(),
+            Indicator::Peak => "peak_mps2".into(),
+            Indicator::Crest => "crest_factor".into(),
+            Indicator::Kurtosis => "kurtosis".into(),
+            Indicator::BandKurtosis => "band_kurtosis".into(),
+            Indicator::Evidence => "evidence".into(),
+            Indicator::LineSnr(i) => format!("line_snr_db:{}", FAMILIES[i.min(FAMILIES.len() - 1)]),
+        }
+    }
+
     /// Its value in `o`.
     pub fn of(self, o: &Observation) -> f64 {
         match self {
@@ -401,10 +420,11 @@ impl Indicator {
     }
 }
 
-/// What a rule watches.
+/// What a rule watches, as the configuration writes it: names are strings here, and
+/// [`RawRuleSpec::typed`] checks them and turns them into [`RuleKind`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-pub enum RuleKind {
+pub enum RawRuleKind {
     /// Static limits on an indicator.
     Limit {
         /// See [`Indicator::NAMES`].
@@ -507,9 +527,133 @@ pub enum RuleKind {
     },
 }
 
+/// How a machine stands on its foundation, which sets its ISO 20816-3 zones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Support {
+    /// The machine's lowest natural frequency lies above its main excitation.
+    Rigid,
+    /// Below it.
+    Flexible,
+}
+
+impl Support {
+    /// The configuration's name: `rigid` or `flexible`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Support::Rigid => "rigid",
+            Support::Flexible => "flexible",
+        }
+    }
+
+    /// The support of that name.
+    pub fn parse(s: &str) -> Option<Support> {
+        [Support::Rigid, Support::Flexible]
+            .into_iter()
+            .find(|k| k.name() == s)
+    }
+}
+
+/// The parameters of an early-warning rule ([`RuleKind::Early`], [`EarlyWarning`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EarlyParams {
+    /// Indicators watched; the first level among them decides danger.
+    pub indicators: Vec<Indicator>,
+    /// Records the baseline is learnt from.
+    pub baseline: u32,
+    /// Robust z at which a record exceeds.
+    pub z_alert: f64,
+    /// Level ratio to the baseline median at which a record reads danger.
+    pub danger_ratio: f64,
+    /// Records of the last `n` that must exceed.
+    pub m: u32,
+    /// The persistence window, records.
+    pub n: u32,
+    /// Age beyond which an exceedance no longer counts, seconds.
+    pub max_age_s: f64,
+}
+
+/// The parameters of a trend rule ([`RuleKind::Trend`], [`TrendState`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrendParams {
+    /// The indicator fitted (positive values only).
+    pub indicator: Indicator,
+    /// The fit's time span, seconds.
+    pub window_s: f64,
+    /// Relative rise across the window that alerts.
+    pub rise: f64,
+    /// Relative rise across the window that reads danger.
+    pub danger_rise: f64,
+    /// Least t statistic of the slope.
+    pub t_min: f64,
+    /// Least records in the window.
+    pub min_records: u32,
+}
+
+/// What a rule watches, checked: every name is a value of its type.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RuleKind {
+    /// Static limits on an indicator.
+    Limit {
+        /// The indicator.
+        indicator: Indicator,
+        /// Alert limit, below `danger`.
+        alert: f64,
+        /// Danger limit.
+        danger: f64,
+    },
+    /// The ISO 20816-3 velocity zones: alert in zone C, danger in zone D.
+    Iso20816 {
+        /// Machine group, 1 or 2.
+        group: u8,
+        /// The support.
+        support: Support,
+        /// Its zone boundaries A/B, B/C, C/D, mm/s ([`iso20816_zones`]).
+        zones: [f64; 3],
+    },
+    /// mean + k·σ of an indicator, learned over the first `windows` windows.
+    Baseline {
+        /// The indicator.
+        indicator: Indicator,
+        /// Windows to learn from.
+        windows: u32,
+        /// k of the alert limit.
+        k_alert: f64,
+        /// k of the danger limit, above `k_alert`.
+        k_danger: f64,
+    },
+    /// The evidence-based verdict.
+    Verdict {
+        /// Classes that alarm (among [`VERDICT_CLASSES`]).
+        classes: Vec<FaultClass>,
+        /// Least strength that alerts.
+        alert_at: Strength,
+        /// Least strength that reads danger, not below `alert_at`.
+        danger_at: Strength,
+        /// Least similarity of a confirming signature match, in [0, 1].
+        min_similarity: Option<f64>,
+    },
+    /// Sensor faults.
+    Sensor,
+    /// Early warning against a robust baseline.
+    Early(EarlyParams),
+    /// A rising trend.
+    Trend(TrendParams),
+}
+
+/// The classes a verdict rule may name: the bearing defects and the abnormal signal
+/// that no defect family explains.
+pub const VERDICT_CLASSES: [FaultClass; 5] = [
+    FaultClass::OuterRace,
+    FaultClass::InnerRace,
+    FaultClass::Ball,
+    FaultClass::Cage,
+    FaultClass::Unclassified,
+];
+
 impl RuleKind {
-    /// The `kind` name of the configuration (`limit`, `iso20816`, `baseline`, `verdict`,
-    /// `sensor`); an alert's label, so that Alertmanager can tell a defect from a limit.
+    /// The `kind` name of the configuration it was typed from (`limit`, `iso20816`,
+    /// `baseline`, `verdict`, `sensor`, `early`, `trend`); an alert's label, so that
+    /// Alertmanager can tell a defect from a limit.
     pub fn name(&self) -> &'static str {
         match self {
             RuleKind::Limit { .. } => "limit",
@@ -517,8 +661,8 @@ impl RuleKind {
             RuleKind::Baseline { .. } => "baseline",
             RuleKind::Verdict { .. } => "verdict",
             RuleKind::Sensor => "sensor",
-            RuleKind::Early { .. } => "early",
-            RuleKind::Trend { .. } => "trend",
+            RuleKind::Early(_) => "early",
+            RuleKind::Trend(_) => "trend",
         }
     }
 }
@@ -594,14 +738,14 @@ fn default_off_delay() -> u32 {
     5
 }
 
-/// One rule as configured.
+/// One rule as the configuration writes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RuleSpec {
+pub struct RawRuleSpec {
     /// Rule name: a metric label and part of the alarm's identity.
     pub name: String,
     /// What it watches.
     #[serde(flatten)]
-    pub kind: RuleKind,
+    pub kind: RawRuleKind,
     /// Channel ids it applies to (empty: every channel).
     #[serde(default)]
     pub channels: Vec<String>,
@@ -619,18 +763,32 @@ pub struct RuleSpec {
     pub latch: bool,
 }
 
-/// The strength a verdict rule names (`weak`, `clear`, `strong`).
-fn strength_named(s: &str) -> Option<Strength> {
-    Strength::from_name(s)
+/// One rule, checked: what the engine, the metrics and the notifier work with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuleSpec {
+    /// Rule name (letters, digits, `_`, `-`, `.`).
+    pub name: String,
+    /// What it watches.
+    pub kind: RuleKind,
+    /// Channel ids it applies to (empty: every channel).
+    pub channels: Vec<String>,
+    /// Relative dead band below a limit, in [0, 0.9).
+    pub hysteresis: f64,
+    /// Windows at or above a level before the alarm rises, 1 to 1000.
+    pub on_delay: u32,
+    /// Windows below before it falls, 1 to 1000.
+    pub off_delay: u32,
+    /// Stay until acknowledged.
+    pub latch: bool,
 }
 
-impl RuleSpec {
+impl RawRuleSpec {
     /// The rules used when a config names none: the verdict (alert when clear, danger
     /// when strong), the ISO 20816-3 zones of a medium machine on rigid supports, sensor
     /// faults, the early warning against a robust baseline ([`EarlyWarning`]) and the
     /// RMS trend ([`TrendState`]).
-    pub fn defaults() -> Vec<RuleSpec> {
-        let base = |name: &str, kind: RuleKind, on: u32, off: u32| RuleSpec {
+    pub fn defaults() -> Vec<RawRuleSpec> {
+        let base = |name: &str, kind: RawRuleKind, on: u32, off: u32| RawRuleSpec {
             name: name.into(),
             kind,
             channels: Vec::new(),
@@ -642,7 +800,7 @@ impl RuleSpec {
         vec![
             base(
                 "bearing-verdict",
-                RuleKind::Verdict {
+                RawRuleKind::Verdict {
                     classes: default_classes(),
                     alert_at: default_alert_at(),
                     danger_at: default_danger_at(),
@@ -653,19 +811,19 @@ impl RuleSpec {
             ),
             base(
                 "iso20816-velocity",
-                RuleKind::Iso20816 {
+                RawRuleKind::Iso20816 {
                     group: 2,
                     support: "rigid".into(),
                 },
                 3,
                 5,
             ),
-            base("sensor", RuleKind::Sensor, 1, 2),
+            base("sensor", RawRuleKind::Sensor, 1, 2),
             // Persistence is the rule's own (m of n by the records' clock): it rises on
             // the record that completes it.
             base(
                 "early-warning",
-                RuleKind::Early {
+                RawRuleKind::Early {
                     indicators: default_early_indicators(),
                     baseline: EarlyWarning::BASELINE,
                     z_alert: EarlyWarning::Z_ALERT,
@@ -679,7 +837,7 @@ impl RuleSpec {
             ),
             base(
                 "rms-trend",
-                RuleKind::Trend {
+                RawRuleKind::Trend {
                     indicator: default_trend_indicator(),
                     window_s: TrendState::WINDOW_S,
                     rise: TrendState::RISE,
@@ -693,24 +851,12 @@ impl RuleSpec {
         ]
     }
 
-    /// The timing.
-    pub fn timing(&self) -> Timing {
-        Timing {
-            on_delay: self.on_delay,
-            off_delay: self.off_delay,
-            latch: self.latch,
-        }
-    }
-
-    /// True when the rule watches `channel`.
-    pub fn applies_to(&self, channel: &str) -> bool {
-        self.channels.is_empty() || self.channels.iter().any(|c| c == channel)
-    }
-
-    /// Every problem, each with its key path under `prefix`.
-    pub fn validate(&self, prefix: &str) -> Problems {
-        let mut out = Problems::new();
-        let mut bad = |k: &str, m: String| out.push(format!("{prefix}.{k}"), m);
+    /// The rule checked and typed. Every problem is recorded in `problems` with its key
+    /// path under `prefix`, all of them, not just the first; the rule is returned only
+    /// when it has none.
+    pub fn typed(&self, prefix: &str, problems: &mut Problems) -> Option<RuleSpec> {
+        let before = problems.len();
+        let mut bad = |k: &str, m: String| problems.push(format!("{prefix}.{k}"), m);
         if self.name.is_empty()
             || self
                 .name
@@ -740,19 +886,26 @@ impl RuleSpec {
                 format!("{}; must be 1 to 1000 windows", self.off_delay),
             );
         }
-        match &self.kind {
-            RuleKind::Limit {
-                indicator,
+        fn indicator(
+            key: &str,
+            name: &str,
+            bad: &mut dyn FnMut(&str, String),
+        ) -> Option<Indicator> {
+            let i = Indicator::parse(name);
+            if i.is_none() {
+                bad(key, format!("{name:?}; use one of {}", Indicator::NAMES));
+            }
+            i
+        }
+        let kind = match &self.kind {
+            RawRuleKind::Limit {
+                indicator: name,
                 alert,
                 danger,
             } => {
-                if Indicator::parse(indicator).is_none() {
-                    bad(
-                        "indicator",
-                        format!("{indicator:?}; use one of {}", Indicator::NAMES),
-                    );
-                }
-                if !(alert.is_finite() && danger.is_finite() && alert < danger) {
+                let i = indicator("indicator", name, &mut bad);
+                let limits_ok = alert.is_finite() && danger.is_finite() && alert < danger;
+                if !limits_ok {
                     bad(
                         "danger",
                         format!(
@@ -760,11 +913,21 @@ impl RuleSpec {
                         ),
                     );
                 }
+                i.filter(|_| limits_ok).map(|indicator| RuleKind::Limit {
+                    indicator,
+                    alert: *alert,
+                    danger: *danger,
+                })
             }
-            RuleKind::Iso20816 { group, support } => {
-                if iso20816_zones(*group, support == "flexible").is_none()
-                    || !matches!(support.as_str(), "rigid" | "flexible")
-                {
+            RawRuleKind::Iso20816 { group, support } => {
+                let typed = Support::parse(support).and_then(|s| {
+                    iso20816_zones(*group, s == Support::Flexible).map(|zones| RuleKind::Iso20816 {
+                        group: *group,
+                        support: s,
+                        zones,
+                    })
+                });
+                if typed.is_none() {
                     bad(
                         "group",
                         format!(
@@ -772,26 +935,25 @@ impl RuleSpec {
                         ),
                     );
                 }
+                typed
             }
-            RuleKind::Baseline {
-                indicator,
+            RawRuleKind::Baseline {
+                indicator: name,
                 windows,
                 k_alert,
                 k_danger,
             } => {
-                if Indicator::parse(indicator).is_none() {
-                    bad(
-                        "indicator",
-                        format!("{indicator:?}; use one of {}", Indicator::NAMES),
-                    );
-                }
+                let i = indicator("indicator", name, &mut bad);
+                let mut ok = true;
                 if *windows < 2 {
+                    ok = false;
                     bad(
                         "windows",
                         format!("{windows}; a baseline needs at least 2 windows"),
                     );
                 }
-                if !(*k_alert > 0.0 && k_danger > k_alert) {
+                if !(*k_alert > 0.0 && k_danger > k_alert && k_danger.is_finite()) {
+                    ok = false;
                     bad(
                         "k_danger",
                         format!(
@@ -799,44 +961,69 @@ impl RuleSpec {
                         ),
                     );
                 }
+                i.filter(|_| ok).map(|indicator| RuleKind::Baseline {
+                    indicator,
+                    windows: *windows,
+                    k_alert: *k_alert,
+                    k_danger: *k_danger,
+                })
             }
-            RuleKind::Verdict {
+            RawRuleKind::Verdict {
                 classes,
                 alert_at,
                 danger_at,
                 min_similarity,
             } => {
+                let mut ok = true;
                 if let Some(m) = min_similarity
                     && !(m.is_finite() && (0.0..=1.0).contains(m))
                 {
+                    ok = false;
                     bad(
                         "min_similarity",
                         format!("{m}: a similarity lies in [0, 1]"),
                     );
                 }
+                let mut typed_classes = Vec::with_capacity(classes.len());
                 for c in classes {
-                    if !["outer_race", "inner_race", "ball", "cage", "unclassified"]
-                        .contains(&c.as_str())
-                    {
-                        bad(
-                            "classes",
-                            format!(
-                                "{c:?}; use outer_race, inner_race, ball, cage or unclassified"
-                            ),
-                        );
+                    match VERDICT_CLASSES.into_iter().find(|v| v.id() == c) {
+                        Some(v) => typed_classes.push(v),
+                        None => {
+                            ok = false;
+                            bad(
+                                "classes",
+                                format!(
+                                    "{c:?}; use outer_race, inner_race, ball, cage or unclassified"
+                                ),
+                            );
+                        }
                     }
                 }
-                match (strength_named(alert_at), strength_named(danger_at)) {
-                    (Some(a), Some(d)) if a <= d => {}
-                    _ => bad(
-                        "alert_at",
-                        format!(
-                            "alert_at {alert_at:?}, danger_at {danger_at:?}: use weak, clear or strong, alert_at not above danger_at"
-                        ),
-                    ),
-                }
+                let strengths = match (
+                    Strength::from_name(alert_at),
+                    Strength::from_name(danger_at),
+                ) {
+                    (Some(a), Some(d)) if a <= d => Some((a, d)),
+                    _ => {
+                        bad(
+                            "alert_at",
+                            format!(
+                                "alert_at {alert_at:?}, danger_at {danger_at:?}: use weak, clear or strong, alert_at not above danger_at"
+                            ),
+                        );
+                        None
+                    }
+                };
+                strengths
+                    .filter(|_| ok)
+                    .map(|(alert_at, danger_at)| RuleKind::Verdict {
+                        classes: typed_classes,
+                        alert_at,
+                        danger_at,
+                        min_similarity: *min_similarity,
+                    })
             }
-            RuleKind::Early {
+            RawRuleKind::Early {
                 indicators,
                 baseline,
                 z_alert,
@@ -845,54 +1032,73 @@ impl RuleSpec {
                 n,
                 max_age_s,
             } => {
+                let mut ok = true;
                 if indicators.is_empty() {
+                    ok = false;
                     bad("indicators", "empty; name at least one indicator".into());
                 }
+                let mut typed_indicators = Vec::with_capacity(indicators.len());
                 for i in indicators {
-                    if Indicator::parse(i).is_none() {
-                        bad(
-                            "indicators",
-                            format!("{i:?}; use any of {}", Indicator::NAMES),
-                        );
+                    match Indicator::parse(i) {
+                        Some(v) => typed_indicators.push(v),
+                        None => {
+                            ok = false;
+                            bad(
+                                "indicators",
+                                format!("{i:?}; use any of {}", Indicator::NAMES),
+                            );
+                        }
                     }
                 }
                 if !(2..=10_000).contains(baseline) {
+                    ok = false;
                     bad(
                         "baseline",
                         format!("{baseline}; learn from 2 to 10000 records"),
                     );
                 }
                 if !(z_alert.is_finite() && *z_alert > 0.0) {
+                    ok = false;
                     bad("z_alert", format!("{z_alert}; must be positive"));
                 }
                 if !(danger_ratio.is_finite() && *danger_ratio > 1.0) {
+                    ok = false;
                     bad("danger_ratio", format!("{danger_ratio}; must exceed 1"));
                 }
                 if *m == 0 || m > n || *n > 1000 {
+                    ok = false;
                     bad("m", format!("m {m} of n {n}: need 1 <= m <= n <= 1000"));
                 }
                 if !(max_age_s.is_finite() && *max_age_s > 0.0) {
+                    ok = false;
                     bad("max_age_s", format!("{max_age_s}; must be positive"));
                 }
+                ok.then_some(RuleKind::Early(EarlyParams {
+                    indicators: typed_indicators,
+                    baseline: *baseline,
+                    z_alert: *z_alert,
+                    danger_ratio: *danger_ratio,
+                    m: *m,
+                    n: *n,
+                    max_age_s: *max_age_s,
+                }))
             }
-            RuleKind::Trend {
-                indicator,
+            RawRuleKind::Trend {
+                indicator: name,
                 window_s,
                 rise,
                 danger_rise,
                 t_min,
                 min_records,
             } => {
-                if Indicator::parse(indicator).is_none() {
-                    bad(
-                        "indicator",
-                        format!("{indicator:?}; use one of {}", Indicator::NAMES),
-                    );
-                }
+                let i = indicator("indicator", name, &mut bad);
+                let mut ok = true;
                 if !(window_s.is_finite() && *window_s > 0.0) {
+                    ok = false;
                     bad("window_s", format!("{window_s}; must be positive"));
                 }
                 if !(rise.is_finite() && *rise > 0.0 && danger_rise > rise) {
+                    ok = false;
                     bad(
                         "danger_rise",
                         format!(
@@ -901,18 +1107,78 @@ impl RuleSpec {
                     );
                 }
                 if !(t_min.is_finite() && *t_min >= 0.0) {
+                    ok = false;
                     bad("t_min", format!("{t_min}; must be 0 or more"));
                 }
                 if *min_records < 3 {
+                    ok = false;
                     bad(
                         "min_records",
                         format!("{min_records}; a fit needs 3 records or more"),
                     );
                 }
+                i.filter(|_| ok).map(|indicator| {
+                    RuleKind::Trend(TrendParams {
+                        indicator,
+                        window_s: *window_s,
+                        rise: *rise,
+                        danger_rise: *danger_rise,
+                        t_min: *t_min,
+                        min_records: *min_records,
+                    })
+                })
             }
-            RuleKind::Sensor => {}
+            RawRuleKind::Sensor => Some(RuleKind::Sensor),
+        };
+        if problems.len() > before {
+            return None;
         }
-        out
+        Some(RuleSpec {
+            name: self.name.clone(),
+            kind: kind?,
+            channels: self.channels.clone(),
+            hysteresis: self.hysteresis,
+            on_delay: self.on_delay,
+            off_delay: self.off_delay,
+            latch: self.latch,
+        })
+    }
+
+    /// Every problem of the rule, each with its key path under `prefix`.
+    pub fn validate(&self, prefix: &str) -> Problems {
+        let mut p = Problems::new();
+        let _ = self.typed(prefix, &mut p);
+        p
+    }
+}
+
+impl RuleSpec {
+    /// The default rules ([`RawRuleSpec::defaults`]), typed.
+    pub fn defaults() -> Vec<RuleSpec> {
+        let mut problems = Problems::new();
+        let typed: Vec<RuleSpec> = RawRuleSpec::defaults()
+            .iter()
+            .filter_map(|r| r.typed("alarms.rules", &mut problems))
+            .collect();
+        debug_assert!(
+            problems.is_empty(),
+            "the default rules are valid: {problems}"
+        );
+        typed
+    }
+
+    /// The timing.
+    pub fn timing(&self) -> Timing {
+        Timing {
+            on_delay: self.on_delay,
+            off_delay: self.off_delay,
+            latch: self.latch,
+        }
+    }
+
+    /// True when the rule watches `channel`.
+    pub fn applies_to(&self, channel: &str) -> bool {
+        self.channels.is_empty() || self.channels.iter().any(|c| c == channel)
     }
 }
 
@@ -1042,18 +1308,18 @@ impl EarlyWarning {
 
     /// Feeds one record: the raw level and the largest robust z among the indicators
     /// (NaN while learning).
-    #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        indicators: &[Indicator],
-        o: &Observation,
-        baseline: u32,
-        z_alert: f64,
-        danger_ratio: f64,
-        m: u32,
-        n: u32,
-        max_age_s: f64,
-    ) -> (Level, f64) {
+    pub fn observe(&mut self, params: &EarlyParams, o: &Observation) -> (Level, f64) {
+        let EarlyParams {
+            indicators,
+            baseline,
+            z_alert,
+            danger_ratio,
+            m,
+            n,
+            max_age_s,
+        } = params;
+        let (baseline, z_alert, danger_ratio, m, n, max_age_s) =
+            (*baseline, *z_alert, *danger_ratio, *m, *n, *max_age_s);
         if !self.learnt() {
             if self.learnt.len() != indicators.len() {
                 self.learnt = vec![Vec::new(); indicators.len()];
@@ -1180,17 +1446,15 @@ impl TrendState {
 
     /// Feeds one record's value at `time_ms`: the raw level and the fitted rise across
     /// the window (NaN without a fit).
-    #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        time_ms: i64,
-        value: f64,
-        window_s: f64,
-        rise: f64,
-        danger_rise: f64,
-        t_min: f64,
-        min_records: u32,
-    ) -> (Level, f64) {
+    pub fn observe(&mut self, time_ms: i64, value: f64, params: &TrendParams) -> (Level, f64) {
+        let TrendParams {
+            window_s,
+            rise,
+            danger_rise,
+            t_min,
+            min_records,
+            ..
+        } = *params;
         let t = time_ms as f64 / 1e3;
         if value.is_finite() && value > 0.0 {
             let spacing = window_s / Self::MAX_POINTS as f64;
@@ -1303,8 +1567,8 @@ impl Rule {
     /// The limits this rule applies now; `None` for rules without a numeric limit
     /// (verdict, sensor).
     pub fn limit_lines(&self) -> Option<LimitLines> {
-        let line = |indicator: &str, source, alert, danger| LimitLines {
-            indicator: indicator.to_string(),
+        let line = |indicator: Indicator, source, alert, danger| LimitLines {
+            indicator: indicator.name(),
             source,
             alert,
             danger,
@@ -1317,19 +1581,16 @@ impl Rule {
                 indicator,
                 alert,
                 danger,
-            } => Some(line(indicator, "limit", Some(*alert), Some(*danger))),
-            RuleKind::Iso20816 { group, support } => {
-                let zones = iso20816_zones(*group, support == "flexible")?;
-                Some(LimitLines {
-                    zones: Some(zones),
-                    ..line(
-                        "velocity_rms_mm_s",
-                        "iso20816",
-                        Some(zones[1]),
-                        Some(zones[2]),
-                    )
-                })
-            }
+            } => Some(line(*indicator, "limit", Some(*alert), Some(*danger))),
+            RuleKind::Iso20816 { zones, .. } => Some(LimitLines {
+                zones: Some(*zones),
+                ..line(
+                    Indicator::VelocityRms,
+                    "iso20816",
+                    Some(zones[1]),
+                    Some(zones[2]),
+                )
+            }),
             RuleKind::Baseline {
                 indicator,
                 windows,
@@ -1341,20 +1602,20 @@ impl Rule {
                 if b.n < *windows {
                     return Some(LimitLines {
                         learnt,
-                        ..line(indicator, "baseline", None, None)
+                        ..line(*indicator, "baseline", None, None)
                     });
                 }
                 let l = b.limits(*k_alert, *k_danger, self.spec.hysteresis);
                 Some(LimitLines {
                     baseline: Some([b.mean, b.sigma()]),
                     learnt,
-                    ..line(indicator, "baseline", Some(l.alert), Some(l.danger))
+                    ..line(*indicator, "baseline", Some(l.alert), Some(l.danger))
                 })
             }
             RuleKind::Verdict { .. }
             | RuleKind::Sensor
-            | RuleKind::Early { .. }
-            | RuleKind::Trend { .. } => None,
+            | RuleKind::Early(_)
+            | RuleKind::Trend(_) => None,
         }
     }
 
@@ -1373,7 +1634,7 @@ impl Rule {
                 alert,
                 danger,
             } => {
-                let v = Indicator::parse(indicator).map_or(f64::NAN, |i| i.of(o));
+                let v = indicator.of(o);
                 (
                     Limits {
                         alert: *alert,
@@ -1384,20 +1645,19 @@ impl Rule {
                     v,
                 )
             }
-            RuleKind::Iso20816 { group, support } => {
+            RuleKind::Iso20816 {
+                zones: [_, bc, cd], ..
+            } => {
                 let v = o.velocity_rms_mm_s;
-                match iso20816_zones(*group, support == "flexible") {
-                    Some([_, bc, cd]) => (
-                        Limits {
-                            alert: bc,
-                            danger: cd,
-                            hysteresis: h,
-                        }
-                        .level(v, current),
-                        v,
-                    ),
-                    None => (Level::Ok, v),
-                }
+                (
+                    Limits {
+                        alert: *bc,
+                        danger: *cd,
+                        hysteresis: h,
+                    }
+                    .level(v, current),
+                    v,
+                )
             }
             RuleKind::Baseline {
                 indicator,
@@ -1405,7 +1665,7 @@ impl Rule {
                 k_alert,
                 k_danger,
             } => {
-                let v = Indicator::parse(indicator).map_or(f64::NAN, |i| i.of(o));
+                let v = indicator.of(o);
                 if self.baseline.n < *windows {
                     self.baseline.learn(v);
                     return (Level::Ok, v);
@@ -1423,71 +1683,35 @@ impl Rule {
                 danger_at,
                 min_similarity,
             } => {
-                let confirmed = match (min_similarity, &o.match_class) {
+                let confirmed = match (min_similarity, o.match_class) {
                     (Some(min), Some(class)) => {
-                        *class == o.verdict_class && o.match_similarity >= *min
+                        class == o.verdict_class && o.match_similarity >= *min
                     }
                     _ => true,
                 };
                 let hit = classes.contains(&o.verdict_class) && confirmed;
-                let s = if o.verdict_class == "unclassified" {
-                    2
+                // An unclassified abnormality carries no strength of its own: it reads as
+                // a clear one.
+                let s = if o.verdict_class == FaultClass::Unclassified {
+                    Strength::Clear.rank()
                 } else {
                     o.verdict_strength
                 };
                 let level = if !hit {
                     Level::Ok
-                } else if s >= strength_named(danger_at).map_or(3, Strength::rank) {
+                } else if s >= danger_at.rank() {
                     Level::Danger
-                } else if s >= strength_named(alert_at).map_or(2, Strength::rank) {
+                } else if s >= alert_at.rank() {
                     Level::Alert
                 } else {
                     Level::Ok
                 };
                 (level, f64::from(s))
             }
-            RuleKind::Early {
-                indicators,
-                baseline,
-                z_alert,
-                danger_ratio,
-                m,
-                n,
-                max_age_s,
-            } => {
-                let parsed: Vec<Indicator> = indicators
-                    .iter()
-                    .filter_map(|i| Indicator::parse(i))
-                    .collect();
-                self.early.observe(
-                    &parsed,
-                    o,
-                    *baseline,
-                    *z_alert,
-                    *danger_ratio,
-                    *m,
-                    *n,
-                    *max_age_s,
-                )
-            }
-            RuleKind::Trend {
-                indicator,
-                window_s,
-                rise,
-                danger_rise,
-                t_min,
-                min_records,
-            } => {
-                let v = Indicator::parse(indicator).map_or(f64::NAN, |i| i.of(o));
-                self.trend.observe(
-                    o.time_ms,
-                    v,
-                    *window_s,
-                    *rise,
-                    *danger_rise,
-                    *t_min,
-                    *min_records,
-                )
+            RuleKind::Early(params) => self.early.observe(params, o),
+            RuleKind::Trend(params) => {
+                self.trend
+                    .observe(o.time_ms, params.indicator.of(o), params)
             }
             RuleKind::Sensor => {
                 let fault = o.stale || o.no_signal || o.clipped_samples > 0 || o.bad_frames > 0;
@@ -1605,17 +1829,17 @@ mod tests {
     fn a_verdict_rule_with_min_similarity_needs_the_match_to_agree() {
         let spec = |min| RuleSpec {
             kind: RuleKind::Verdict {
-                classes: default_classes(),
-                alert_at: default_alert_at(),
-                danger_at: default_danger_at(),
+                classes: FaultClass::DEFECTS.to_vec(),
+                alert_at: Strength::Clear,
+                danger_at: Strength::Strong,
                 min_similarity: min,
             },
             ..RuleSpec::defaults()[0].clone()
         };
-        let seen = |class: Option<&str>, sim: f64| Observation {
-            verdict_class: "ball".into(),
+        let seen = |class: Option<FaultClass>, sim: f64| Observation {
+            verdict_class: FaultClass::Ball,
             verdict_strength: 3,
-            match_class: class.map(str::to_string),
+            match_class: class,
             match_similarity: sim,
             ..Observation::default()
         };
@@ -1623,22 +1847,28 @@ mod tests {
         let mut confirmed = Rule::new(spec(Some(0.5)));
         // The verdict alone: danger whatever the match says.
         assert_eq!(
-            plain.raw_level(&seen(Some("inner_race"), 0.9), Level::Ok).0,
+            plain
+                .raw_level(&seen(Some(FaultClass::InnerRace), 0.9), Level::Ok)
+                .0,
             Level::Danger
         );
         // Confirmation asked for: another best class, or too weak a fit, reads ok.
         assert_eq!(
             confirmed
-                .raw_level(&seen(Some("inner_race"), 0.9), Level::Ok)
+                .raw_level(&seen(Some(FaultClass::InnerRace), 0.9), Level::Ok)
                 .0,
             Level::Ok
         );
         assert_eq!(
-            confirmed.raw_level(&seen(Some("ball"), 0.4), Level::Ok).0,
+            confirmed
+                .raw_level(&seen(Some(FaultClass::Ball), 0.4), Level::Ok)
+                .0,
             Level::Ok
         );
         assert_eq!(
-            confirmed.raw_level(&seen(Some("ball"), 0.6), Level::Ok).0,
+            confirmed
+                .raw_level(&seen(Some(FaultClass::Ball), 0.6), Level::Ok)
+                .0,
             Level::Danger
         );
         // No match at all (no library): the verdict alone decides.
@@ -1646,38 +1876,146 @@ mod tests {
             confirmed.raw_level(&seen(None, 0.0), Level::Ok).0,
             Level::Danger
         );
-        assert!(
-            spec(Some(1.5))
-                .validate("alarms.rules[0]")
+        let mut raw = RawRuleSpec::defaults()[0].clone();
+        if let RawRuleKind::Verdict { min_similarity, .. } = &mut raw.kind {
+            *min_similarity = Some(1.5);
+        }
+        let problems = raw.validate("alarms.rules[0]");
+        assert_eq!(
+            problems
                 .0
                 .iter()
-                .any(|p| p.path.ends_with("min_similarity"))
+                .map(|p| p.path.as_str())
+                .collect::<Vec<_>>(),
+            ["alarms.rules[0].min_similarity"]
         );
     }
 
     #[test]
     fn a_kind_name_is_its_configuration_tag_and_severities_are_warning_or_critical() {
         let mut kinds = vec![
-            RuleKind::Limit {
+            RawRuleKind::Limit {
                 indicator: "kurtosis".into(),
                 alert: 4.0,
                 danger: 6.0,
             },
-            RuleKind::Baseline {
+            RawRuleKind::Baseline {
                 indicator: "kurtosis".into(),
                 windows: 20,
                 k_alert: 3.0,
                 k_danger: 6.0,
             },
         ];
-        kinds.extend(RuleSpec::defaults().into_iter().map(|r| r.kind));
-        for k in &kinds {
-            let v = serde_json::to_value(k).unwrap();
-            assert_eq!(v["kind"], k.name(), "{v}");
+        kinds.extend(RawRuleSpec::defaults().into_iter().map(|r| r.kind));
+        for k in kinds {
+            let v = serde_json::to_value(&k).unwrap();
+            let raw = RawRuleSpec {
+                kind: k,
+                ..RawRuleSpec::defaults()[0].clone()
+            };
+            let mut problems = Problems::new();
+            let typed = raw.typed("r", &mut problems).expect("a valid rule");
+            assert_eq!(v["kind"], typed.kind.name(), "{v}");
         }
         assert_eq!(Level::Alert.severity(), "warning");
         assert_eq!(Level::SensorFault.severity(), "warning");
         assert_eq!(Level::Danger.severity(), "critical");
+    }
+
+    fn raw(text: &str) -> RawRuleSpec {
+        toml::from_str(text).expect("a rule")
+    }
+
+    #[test]
+    fn typing_a_rule_gives_typed_values() {
+        let mut p = Problems::new();
+        let iso = raw("name = \"iso\"\nkind = \"iso20816\"\ngroup = 1\nsupport = \"flexible\"");
+        let typed = iso.typed("alarms.rules[0]", &mut p).expect("valid");
+        assert_eq!(
+            typed.kind,
+            RuleKind::Iso20816 {
+                group: 1,
+                support: Support::Flexible,
+                zones: [3.5, 7.1, 11.0],
+            }
+        );
+        let verdict = raw(
+            "name = \"v\"\nkind = \"verdict\"\nclasses = [\"ball\", \"unclassified\"]\nalert_at = \"weak\"",
+        );
+        let typed = verdict.typed("alarms.rules[1]", &mut p).expect("valid");
+        assert_eq!(
+            typed.kind,
+            RuleKind::Verdict {
+                classes: vec![FaultClass::Ball, FaultClass::Unclassified],
+                alert_at: Strength::Weak,
+                danger_at: Strength::Strong,
+                min_similarity: None,
+            }
+        );
+        let early = raw(
+            "name = \"e\"\nkind = \"early\"\nindicators = [\"line_snr_db:bpfo\", \"peak_mps2\"]",
+        );
+        let Some(RuleSpec {
+            kind: RuleKind::Early(params),
+            ..
+        }) = early.typed("alarms.rules[2]", &mut p)
+        else {
+            panic!("an early rule");
+        };
+        assert_eq!(params.indicators, [Indicator::LineSnr(3), Indicator::Peak]);
+        assert_eq!(params.baseline, EarlyWarning::BASELINE);
+        assert!(p.is_empty(), "{p}");
+    }
+
+    #[test]
+    fn every_problem_of_a_rule_is_listed_at_its_path_in_order() {
+        let bad = raw(
+            "name = \"bad name\"\nkind = \"limit\"\nindicator = \"rms\"\nalert = 5.0\ndanger = 2.0",
+        );
+        let mut p = Problems::new();
+        assert!(bad.typed("alarms.rules[3]", &mut p).is_none());
+        let paths: Vec<&str> = p.0.iter().map(|p| p.path.as_str()).collect();
+        assert_eq!(
+            paths,
+            [
+                "alarms.rules[3].name",
+                "alarms.rules[3].indicator",
+                "alarms.rules[3].danger"
+            ]
+        );
+        assert!(p.0[1].message.contains("line_snr_db:<ftf"), "{}", p.0[1]);
+        let strengths =
+            raw("name = \"v\"\nkind = \"verdict\"\nalert_at = \"strong\"\ndanger_at = \"weak\"");
+        let mut p = Problems::new();
+        assert!(strengths.typed("r", &mut p).is_none());
+        assert_eq!(p.0[0].path, "r.alert_at");
+        let iso = raw("name = \"i\"\nkind = \"iso20816\"\ngroup = 3\nsupport = \"stiff\"");
+        let mut p = Problems::new();
+        assert!(iso.typed("r", &mut p).is_none());
+        assert_eq!(p.len(), 1);
+        assert_eq!(p.0[0].path, "r.group");
+    }
+
+    #[test]
+    fn every_indicator_prints_the_name_it_is_parsed_from() {
+        let mut all = vec![
+            Indicator::VelocityRms,
+            Indicator::Rms,
+            Indicator::Peak,
+            Indicator::Crest,
+            Indicator::Kurtosis,
+            Indicator::BandKurtosis,
+            Indicator::Evidence,
+        ];
+        all.extend((0..FAMILIES.len()).map(Indicator::LineSnr));
+        for i in all {
+            assert_eq!(Indicator::parse(&i.name()), Some(i), "{}", i.name());
+        }
+        assert_eq!(Indicator::LineSnr(2).name(), "line_snr_db:2xbsf");
+        for s in [Support::Rigid, Support::Flexible] {
+            assert_eq!(Support::parse(s.name()), Some(s));
+        }
+        assert_eq!(Support::parse("stiff"), None);
     }
 
     #[test]
@@ -1812,8 +2150,8 @@ mod tests {
 
     #[test]
     fn the_new_kinds_validate_their_parameters() {
-        let mut bad = early_spec();
-        bad.kind = RuleKind::Early {
+        let mut bad = RawRuleSpec::defaults()[0].clone();
+        bad.kind = RawRuleKind::Early {
             indicators: vec!["nonsense".into()],
             baseline: 1,
             z_alert: -1.0,
@@ -1838,7 +2176,12 @@ mod tests {
         ] {
             assert!(keys.contains(&format!("r.{k}")), "{k} in {keys:?}");
         }
-        assert!(early_spec().validate("r").is_empty());
+        let mut problems = Problems::new();
+        assert!(bad.typed("r", &mut problems).is_none());
+        assert_eq!(problems.len(), keys.len());
+        for raw in RawRuleSpec::defaults() {
+            assert!(raw.validate("r").is_empty(), "{}", raw.name);
+        }
     }
 
     proptest! {

@@ -5,7 +5,7 @@
 //! the indicators over the life with `--plot`.
 
 use super::UsageError;
-use crate::alarms::rules::{Level, RuleKind, RuleSpec};
+use crate::alarms::rules::{Level, RawRuleKind, RawRuleSpec};
 use crate::bearing::Catalogue;
 use crate::config::{
     AlarmsConfig, AnalysisConfig, ChannelConfig, HttpConfig, ServeConfig, SpeedSource,
@@ -90,10 +90,10 @@ pub struct ReplayArgs {
 pub const ANCHOR_RULE: &str = "anchor-rms-3sigma";
 
 /// The reference rule: RMS of `channel`, mean + 3σ of the first 30 records, 3 in a row.
-pub fn anchor_rule(channel: &str) -> RuleSpec {
-    RuleSpec {
+pub fn anchor_rule(channel: &str) -> RawRuleSpec {
+    RawRuleSpec {
         name: ANCHOR_RULE.into(),
-        kind: RuleKind::Baseline {
+        kind: RawRuleKind::Baseline {
             indicator: "rms_mps2".into(),
             windows: 30,
             k_alert: 3.0,
@@ -353,7 +353,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
     };
     cfg.data_dir = out.clone();
     if args.anchor {
-        let mut rules = cfg.alarms.rules();
+        let mut rules = cfg.alarms.raw_rules();
         let first = cfg
             .channels
             .first()
@@ -415,7 +415,12 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
             progress,
         },
     )?;
-    let rules: Vec<String> = cfg.alarms.rules().iter().map(|r| r.name.clone()).collect();
+    let rules: Vec<String> = cfg
+        .alarms
+        .raw_rules()
+        .iter()
+        .map(|r| r.name.clone())
+        .collect();
     let baseline = crate::alarms::rules::EarlyWarning::BASELINE as usize;
     let tl = timeline(&outcome.events, &rules, baseline, &[ANCHOR_RULE]);
     let (first_ms, last_ms) = (

@@ -29,7 +29,7 @@
 //! speed = { source = "tachometer", fallback_rpm = 1797 }
 //! ```
 
-use crate::alarms::rules::RuleSpec;
+use crate::alarms::rules::{RawRuleSpec, RuleSpec};
 use crate::bearing::Catalogue;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -313,7 +313,7 @@ pub struct AlarmsConfig {
     pub database: PathBuf,
     /// The rules (default: verdict, ISO 20816-3 group 2 rigid, sensor faults).
     #[serde(default)]
-    pub rules: Vec<RuleSpec>,
+    pub rules: Vec<RawRuleSpec>,
     /// Webhook sinks.
     #[serde(default)]
     pub webhooks: Vec<WebhookConfig>,
@@ -388,13 +388,29 @@ impl Default for AlarmsConfig {
 }
 
 impl AlarmsConfig {
-    /// The rules in force: the configured ones, or the defaults.
-    pub fn rules(&self) -> Vec<RuleSpec> {
+    /// The rules in force as written: the configured ones, or the defaults.
+    pub fn raw_rules(&self) -> Vec<RawRuleSpec> {
         if self.rules.is_empty() {
-            RuleSpec::defaults()
+            RawRuleSpec::defaults()
         } else {
             self.rules.clone()
         }
+    }
+
+    /// The rules in force, typed.
+    ///
+    /// # Errors
+    /// Every problem of every rule, each at its key path (`alarms.rules[2].indicator`),
+    /// when any rule is invalid.
+    pub fn rules(&self) -> Result<Vec<RuleSpec>, Problems> {
+        let mut problems = Problems::new();
+        let typed: Vec<RuleSpec> = self
+            .raw_rules()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| r.typed(&format!("alarms.rules[{i}]"), &mut problems))
+            .collect();
+        problems.into_result(typed)
     }
 }
 
@@ -1012,6 +1028,10 @@ impl ServeConfig {
                 bad(p("id"), format!("{:?} is used by an earlier channel", c.id));
             }
             match self.stream(&c.stream) {
+                None if self.streams.is_empty() => bad(
+                    p("stream"),
+                    format!("no stream {:?}; none is configured", c.stream),
+                ),
                 None => bad(
                     p("stream"),
                     format!(

@@ -8,10 +8,11 @@ use crate::bearing::Family;
 use crate::dsp::stats::NoSignal;
 
 /// Fault classes, plus the two outcomes that are not a bearing class.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultClass {
     /// No evidence of a bearing defect and nothing abnormal.
+    #[default]
     Normal,
     /// Outer-race defect (BPFO family).
     OuterRace,

@@ -781,7 +781,7 @@ pub struct AlarmLimit {
 /// The static limits of a rule in the units of the metrics they apply to (velocity in
 /// m/s, where the configuration says mm/s). Baseline, verdict and sensor rules have none.
 pub fn alarm_limits(kind: &crate::alarms::rules::RuleKind) -> Vec<AlarmLimit> {
-    use crate::alarms::rules::{FAMILIES, Indicator, RuleKind, iso20816_zones};
+    use crate::alarms::rules::{FAMILIES, Indicator, RuleKind};
     const VELOCITY: &str = "rotorwatch_velocity_rms_meters_per_second";
     let limit = |metric, defect, level, value| AlarmLimit {
         metric,
@@ -790,40 +790,39 @@ pub fn alarm_limits(kind: &crate::alarms::rules::RuleKind) -> Vec<AlarmLimit> {
         value,
     };
     match kind {
-        RuleKind::Iso20816 { group, support } => iso20816_zones(*group, support == "flexible")
-            .map(|[ab, bc, cd]| {
-                vec![
-                    limit(VELOCITY, "", "zone_b", ab * 1e-3),
-                    limit(VELOCITY, "", "alert", bc * 1e-3),
-                    limit(VELOCITY, "", "danger", cd * 1e-3),
-                ]
-            })
-            .unwrap_or_default(),
+        RuleKind::Iso20816 {
+            zones: [ab, bc, cd],
+            ..
+        } => vec![
+            limit(VELOCITY, "", "zone_b", ab * 1e-3),
+            limit(VELOCITY, "", "alert", bc * 1e-3),
+            limit(VELOCITY, "", "danger", cd * 1e-3),
+        ],
         RuleKind::Limit {
             indicator,
             alert,
             danger,
         } => {
-            let (metric, defect, scale) = match Indicator::parse(indicator) {
-                Some(Indicator::VelocityRms) => (VELOCITY, "", 1e-3),
-                Some(Indicator::Rms) => (
+            let (metric, defect, scale) = match *indicator {
+                Indicator::VelocityRms => (VELOCITY, "", 1e-3),
+                Indicator::Rms => (
                     "rotorwatch_acceleration_rms_meters_per_second_squared",
                     "",
                     1.0,
                 ),
-                Some(Indicator::Peak) => (
+                Indicator::Peak => (
                     "rotorwatch_acceleration_peak_meters_per_second_squared",
                     "",
                     1.0,
                 ),
-                Some(Indicator::Crest) => ("rotorwatch_crest_factor", "", 1.0),
-                Some(Indicator::Kurtosis) => ("rotorwatch_kurtosis", "", 1.0),
-                Some(Indicator::LineSnr(i)) => (
+                Indicator::Crest => ("rotorwatch_crest_factor", "", 1.0),
+                Indicator::Kurtosis => ("rotorwatch_kurtosis", "", 1.0),
+                Indicator::LineSnr(i) => (
                     "rotorwatch_defect_line_snr_decibels",
                     FAMILIES.get(i).copied().unwrap_or(""),
                     1.0,
                 ),
-                Some(Indicator::BandKurtosis | Indicator::Evidence) | None => return Vec::new(),
+                Indicator::BandKurtosis | Indicator::Evidence => return Vec::new(),
             };
             vec![
                 limit(metric, defect, "alert", alert * scale),

@@ -222,6 +222,10 @@ pub fn run(
 ) -> Result<()> {
     let cfg = &opts.config;
     let catalogue = Catalogue::builtin();
+    let rules = cfg
+        .alarms
+        .rules()
+        .context("the alarm rules are invalid (rotorwatch check-config names each problem)")?;
     let env = |name: &str, what: &str| {
         std::env::var(name).with_context(|| {
             format!("{what} names the environment variable {name}, which is not set")
@@ -287,7 +291,7 @@ pub fn run(
     }
     let model = monitor.read_model();
     metrics.register_monitor(&model);
-    metrics.register_alarms(&monitor.channels, &cfg.alarms.rules());
+    metrics.register_alarms(&monitor.channels, &rules);
     metrics.register_sinks(
         &webhooks
             .iter()
@@ -312,7 +316,7 @@ pub fn run(
         let h = history_sink.clone();
         AlarmEngine::start(
             engine_store,
-            cfg.alarms.rules(),
+            rules.clone(),
             monitor.channels.clone(),
             monitor.streams.iter().map(|s| s.stats.clone()).collect(),
             Outlets {
@@ -362,8 +366,7 @@ pub fn run(
             Arc::new(move |sink, outcome| m.on_delivery(sink, outcome)),
         )
         .with_rule_kinds(
-            cfg.alarms
-                .rules()
+            rules
                 .iter()
                 .map(|r| (r.name.clone(), r.kind.name()))
                 .collect(),

@@ -571,7 +571,9 @@ pub fn replay(run: &Run, opts: &ReplayOptions) -> Result<ReplayOutcome> {
         .collect();
     let mut engine = InlineEngine::new(
         store,
-        cfg.alarms.rules(),
+        cfg.alarms
+            .rules()
+            .context("the alarm rules are invalid (rotorwatch check-config names each problem)")?,
         channels.clone(),
         streams,
         Outlets {

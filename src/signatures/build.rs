@@ -11,6 +11,7 @@ use super::spec::LibrarySpec;
 use super::vector::evidence_of;
 use crate::bearing::{BearingGeometry, Catalogue};
 use crate::diagnosis::{Analyzer, Window};
+use crate::problems::Problems;
 use crate::sim::params::RawParams;
 use crate::sim::{self, Params, ParamsError};
 use std::path::Path;
@@ -62,12 +63,33 @@ pub struct Built {
     pub reused: usize,
 }
 
+/// The problems one per line, each line but the first indented as the error lists them.
+fn indented(p: &Problems) -> String {
+    p.0.iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("\n  ")
+}
+
+/// The parameter problems of one entry, each path under `entry` (`paper at 600 r/min`
+/// gives `paper at 600 r/min: defect.width`).
+fn entry_problems(entry: &str, e: ParamsError, into: &mut Problems) {
+    match e {
+        ParamsError::Invalid(list) => {
+            for p in list.into_vec() {
+                into.push(format!("{entry}: {}", p.path), p.message);
+            }
+        }
+        other => into.push(entry, other.to_string()),
+    }
+}
+
 /// Why a build did not finish.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     /// The spec, the model or a bearing is invalid; every problem is listed.
-    #[error("cannot build the signature library, {} problem(s):\n  {}", .0.len(), .0.join("\n  "))]
-    Invalid(Vec<String>),
+    #[error("cannot build the signature library, {} problem(s):\n  {}", .0.len(), indented(.0))]
+    Invalid(Problems),
     /// A simulation failed (static solve, step too large for a bearing).
     #[error("simulating {entry}: {detail}")]
     Simulation {
@@ -218,8 +240,11 @@ pub fn simulate_record(
     size_m: f64,
     seed: u64,
 ) -> Result<(Vec<f32>, f64), BuildError> {
-    let base: RawParams = toml::from_str(model_toml)
-        .map_err(|e| BuildError::Invalid(vec![format!("model parameters: {e}")]))?;
+    let base: RawParams = toml::from_str(model_toml).map_err(|e| {
+        let mut p = Problems::new();
+        p.push("model parameters", e.to_string());
+        BuildError::Invalid(p)
+    })?;
     let job = Job {
         bearing: 0,
         rpm,
@@ -228,11 +253,10 @@ pub fn simulate_record(
         key: String::new(),
         seed,
     };
-    let params = entry_params(&base, spec, catalogue, bearing, &job).map_err(|e| match e {
-        ParamsError::Invalid(list) => {
-            BuildError::Invalid(list.0.iter().map(ToString::to_string).collect())
-        }
-        other => BuildError::Invalid(vec![other.to_string()]),
+    let params = entry_params(&base, spec, catalogue, bearing, &job).map_err(|e| {
+        let mut p = Problems::new();
+        entry_problems(&job.describe(&[bearing.to_string()]), e, &mut p);
+        BuildError::Invalid(p)
     })?;
     let entry = || job.describe(&[bearing.to_string()]);
     record(&params).map_err(|detail| BuildError::Simulation {
@@ -289,33 +313,37 @@ pub fn build(
     progress: &mut dyn FnMut(BuildProgress),
 ) -> Result<Built, BuildError> {
     let spec = req.spec;
-    let mut problems: Vec<String> = spec
-        .validate("signatures.")
-        .0
-        .iter()
-        .map(ToString::to_string)
-        .collect();
+    let mut problems = spec.validate("signatures.");
     let base: Option<RawParams> = match toml::from_str(req.model_toml) {
         Ok(r) => Some(r),
         Err(e) => {
-            problems.push(format!("{}: {e}", req.model_source));
+            problems.push(req.model_source, e.to_string());
             None
         }
     };
     if req.bearings.is_empty() {
-        problems.push("no bearing to build (channels[].bearing or --bearing)".into());
+        problems.push(
+            "bearings",
+            "no bearing to build (channels[].bearing or --bearing)".into(),
+        );
     }
     let mut geometries = Vec::new();
     for (i, name) in req.bearings.iter().enumerate() {
         match req.catalogue.get(name) {
             Some(g) => geometries.push(g.clone()),
-            None => problems.push(format!(
-                "bearings[{i}]: unknown bearing {name:?} (the catalogue has {})",
-                req.catalogue.names().join(", ")
-            )),
+            None => problems.push(
+                format!("bearings[{i}]"),
+                format!(
+                    "unknown bearing {name:?} (the catalogue has {})",
+                    req.catalogue.names().join(", ")
+                ),
+            ),
         }
         if req.bearings[..i].contains(name) {
-            problems.push(format!("bearings[{i}]: {name:?} is listed twice"));
+            problems.push(
+                format!("bearings[{i}]"),
+                format!("{name:?} is listed twice"),
+            );
         }
     }
     if !problems.is_empty() {
@@ -360,19 +388,20 @@ pub fn build(
     let todo: Vec<usize> = (0..jobs.len()).filter(|&i| results[i].is_none()).collect();
     // Every entry's parameters are checked before anything runs.
     let mut params: Vec<Option<Params>> = vec![None; jobs.len()];
+    // A parameter problem shared by many entries (every speed of a bearing, say) is
+    // named once, with the first entry that has it.
     let mut seen = std::collections::BTreeSet::new();
     for &i in &todo {
         let j = &jobs[i];
         match entry_params(&base, spec, req.catalogue, &req.bearings[j.bearing], j) {
             Ok(p) => params[i] = Some(p),
             Err(e) => {
-                let text = match e {
-                    ParamsError::Invalid(list) => list.to_string(),
-                    other => other.to_string(),
-                };
-                for line in text.lines() {
-                    if seen.insert(line.to_string()) {
-                        problems.push(format!("{}: {line}", j.describe(req.bearings)));
+                let mut found = Problems::new();
+                entry_problems("", e, &mut found);
+                let entry = j.describe(req.bearings);
+                for p in found.into_vec() {
+                    if seen.insert((p.path.clone(), p.message.clone())) {
+                        problems.push(format!("{entry}{}", p.path), p.message);
                     }
                 }
             }
@@ -564,10 +593,17 @@ mod tests {
             panic!("an invalid request built");
         };
         assert_eq!(calls, 0);
-        assert_eq!(p.len(), 3, "{p:#?}");
-        assert!(p[0].starts_with("signatures.rpm_step:"), "{}", p[0]);
-        assert!(p[1].contains("unknown bearing \"cwru-6025\""), "{}", p[1]);
-        assert!(p[2].contains("\"paper\" is listed twice"), "{}", p[2]);
+        let paths: Vec<&str> = p.0.iter().map(|p| p.path.as_str()).collect();
+        assert_eq!(
+            paths,
+            ["signatures.rpm_step", "bearings[0]", "bearings[2]"],
+            "{p}"
+        );
+        assert!(
+            p.0[1].message.contains("unknown bearing \"cwru-6025\""),
+            "{p}"
+        );
+        assert!(p.0[2].message.contains("\"paper\" is listed twice"), "{p}");
         // A defect too narrow for the step: named with the entry it belongs to.
         let spec = LibrarySpec {
             sizes_m: vec![1e-6],
@@ -586,9 +622,11 @@ mod tests {
         ) else {
             panic!("a 1 um defect built");
         };
+        assert!(!p.is_empty());
         assert!(
-            p.iter().all(|m| m.starts_with("paper at 600 r/min")),
-            "{p:#?}"
+            p.0.iter()
+                .all(|m| m.path.starts_with("paper at 600 r/min, ") && m.path.ends_with(": sim.dt")),
+            "{p}"
         );
     }
 }

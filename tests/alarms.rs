@@ -6,8 +6,7 @@
 //! RMS with one-window delays, so that every few frames the alarm rises or falls.
 
 use rotorwatch::alarms::notify::{secret_key, sign};
-use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader};
-use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
+use rotorwatch::ingest::shm::FramePublisher;
 use serde_json::Value;
 use std::collections::{HashMap, HashSet};
 use std::io::{BufRead, BufReader, Read, Write};
@@ -20,114 +19,27 @@ use std::time::Duration;
 
 mod stack;
 
-use stack::{BIN, free_port, request, unique, wait_until};
+use stack::{Daemon, OPS_TOKEN as TOKEN, SECRET, free_port, request, unique, wait_until};
 
-const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
-const TOKEN: &str = "ack-token-0123456789";
 const BASELINE_ONLY: &str = "baseline-token-0123456789";
-const FS: f64 = 12_000.0;
-const N: usize = 1024;
 
 fn get_json(port: u16, path: &str) -> (u16, Value) {
     stack::must_get_json(port, path)
 }
 
-struct Daemon {
-    child: Option<Child>,
-    port: u16,
-}
-
-impl Daemon {
-    fn start(config: &Path, port: u16) -> Daemon {
-        let child = Command::new(BIN)
-            .args(["serve", "--no-build-signatures", "--config"])
-            .arg(config)
-            .args(["--bind", &format!("127.0.0.1:{port}")])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let d = Daemon {
-            child: Some(child),
-            port,
-        };
-        wait_until("/healthz", Duration::from_secs(20), || {
-            request(port, "GET", "/healthz", &[], b"").is_some_and(|(s, _)| s == 200)
-        });
-        d
-    }
-
-    fn kill9(mut self) {
-        let mut c = self.child.take().unwrap();
-        Command::new("kill")
-            .args(["-KILL", &c.id().to_string()])
-            .status()
-            .unwrap();
-        c.wait().unwrap();
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            c.kill().ok();
-            c.wait().ok();
-        }
-    }
-}
-
 fn config(dir: &Path, stream: &str, extra: &str) -> PathBuf {
-    let path = dir.join("rotorwatch.toml");
-    let text = format!(
-        r#"
-data_dir = "{data}"
-[analysis]
-window = 4096
-hop = 1024
-kurtogram_every = 8
-[[streams]]
-name = "{stream}"
-channels = 2
-sample_rate_hz = {FS}
-max_frame_samples = {N}
-stale_after_ms = 60000
-[[channels]]
-id = "a"
-stream = "{stream}"
-index = 0
-machine = "m1"
-bearing = "cwru-6205"
-speed = {{ source = "fixed", rpm = 1800 }}
-[[channels]]
-id = "b"
-stream = "{stream}"
-index = 1
-machine = "m1"
-bearing = "cwru-6205"
-speed = {{ source = "fixed", rpm = 1800 }}
-[[alarms.rules]]
-name = "rms"
-kind = "limit"
-indicator = "rms_mps2"
-alert = 2.0
-danger = 5.0
-hysteresis = 0.1
-on_delay = 1
-off_delay = 1
-[[alarms.tokens]]
-name = "ops"
-token = "{TOKEN}"
-rights = ["ack"]
-[[alarms.tokens]]
+    stack::rms_limit_config(
+        dir,
+        stream,
+        2,
+        &format!(
+            r#"[[alarms.tokens]]
 name = "tuner"
 token = "{BASELINE_ONLY}"
 rights = ["baseline"]
-{extra}
-"#,
-        data = dir.join("data").display()
-    );
-    std::fs::write(&path, text).unwrap();
-    path
+{extra}"#
+        ),
+    )
 }
 
 /// Sends `frames` frames whose tone amplitude is `amp(frame)` on both channels (channel
@@ -141,41 +53,13 @@ fn publish(
 ) {
     for _ in 0..frames {
         let a = amp(*seq);
-        let mut payload = Vec::with_capacity(2 * N);
-        for (c, gain) in [(0, 1.0), (1, 0.6)] {
-            for i in 0..N {
-                let t = (*seq as usize * N + i) as f64 / FS;
-                let _ = c;
-                payload.push((gain * a * (std::f64::consts::TAU * 437.0 * t).sin()) as f32);
-            }
-        }
-        let h = FrameHeader {
-            version: FRAME_ABI_VERSION,
-            channel_count: 2,
-            samples_per_channel: N as u32,
-            sample_rate_hz: FS,
-            seq: *seq,
-            first_sample_index: *seq * N as u64,
-            ..FrameHeader::default()
-        };
-        p.send(&h, &payload).unwrap();
-        *seq += 1;
+        stack::send_tone(p, seq, 2, a);
         std::thread::sleep(pause);
     }
 }
 
 fn publisher(stream: &str) -> FramePublisher {
-    let p = FramePublisher::new(
-        stream,
-        PublisherOptions {
-            max_block: Duration::from_millis(200),
-            max_frame_len: 2 * N,
-            own_signals: true,
-        },
-    )
-    .unwrap();
-    assert!(p.wait_for_subscribers(1, Duration::from_secs(10)));
-    p
+    stack::publisher(stream, 2)
 }
 
 /// A webhook receiver: records (webhook-id, channel, transition id) of every request
@@ -323,7 +207,7 @@ fn a_receiver_outage_delays_notifications_but_loses_none() {
             "[[alarms.webhooks]]\nname = \"hook\"\nurl = \"http://127.0.0.1:{hook_port}/hook\"\nsecret = \"{SECRET}\"\ntimeout_ms = 500\n"
         ),
     );
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &["--no-build-signatures"]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     // While nobody listens on the receiver's port: steps of 12 frames up and down.
@@ -383,7 +267,7 @@ fn a_daemon_killed_mid_burst_restores_its_alarms_and_delivers_every_notification
         ),
     );
     let port = free_port();
-    let d = Daemon::start(&cfg, port);
+    let d = Daemon::start(&cfg, port, &["--no-build-signatures"]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     let steps = |s: u64| [1.0, 4.0, 9.0, 4.0][((s / 8) % 4) as usize];
@@ -396,7 +280,7 @@ fn a_daemon_killed_mid_burst_restores_its_alarms_and_delivers_every_notification
     publish(&mut p, &mut seq, 60, Duration::from_millis(5), steps);
     killer.join().unwrap();
     drop(p);
-    let d = Daemon::start(&cfg, port);
+    let d = Daemon::start(&cfg, port, &["--no-build-signatures"]);
     let committed = transitions(d.port);
     assert!(
         committed.len() >= 6,
@@ -436,7 +320,7 @@ fn bad_requests_get_json_errors_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let stream = unique("bad");
     let cfg = config(dir.path(), &stream, "");
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &["--no-build-signatures"]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 16, Duration::from_millis(5), |_| 4.0);
@@ -704,7 +588,7 @@ fn a_real_alertmanager_lists_the_alarm_and_sees_it_resolve() {
         &stream,
         &format!("[alarms.alertmanager]\nurl = \"http://127.0.0.1:{am_port}\"\nresend_s = 1\n"),
     );
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &["--no-build-signatures"]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 16, Duration::from_millis(5), |_| 4.0);

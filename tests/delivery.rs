@@ -4,141 +4,43 @@
 //! Gone, an outage), so that the ids, dead letters, pauses and recovery times are those a
 //! real receiver sees.
 
-use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader};
-use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
+use rotorwatch::ingest::shm::FramePublisher;
 use serde_json::Value;
 use std::collections::{HashMap, HashSet};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 mod stack;
 
-use stack::{BIN, free_port, request, unique, wait_until};
-
-const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
-const TOKEN: &str = "ack-token-0123456789";
-const FS: f64 = 12_000.0;
-const N: usize = 1024;
+use stack::{BIN, Daemon, OPS_TOKEN as TOKEN, SECRET, free_port, request, unique, wait_until};
 
 fn get_json(port: u16, path: &str) -> Value {
     stack::must_get_json(port, path).1
 }
 
-struct Daemon {
-    child: Option<Child>,
-    port: u16,
-    log: PathBuf,
-}
-
-impl Daemon {
-    fn start(config: &Path, port: u16) -> Daemon {
-        let log = config.with_extension(format!("{port}.log"));
-        let child = Command::new(BIN)
-            .args(["serve", "--config"])
-            .arg(config)
-            .args(["--bind", &format!("127.0.0.1:{port}")])
-            .env_remove("ROTORWATCH_API_TOKEN")
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let d = Daemon {
-            child: Some(child),
-            port,
-            log,
-        };
-        wait_until("/healthz", Duration::from_secs(20), || {
-            request(port, "GET", "/healthz", &[], b"").is_some_and(|(s, _)| s == 200)
-        });
-        d
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            c.kill().ok();
-            c.wait().ok();
-        }
-    }
-}
-
 fn config(dir: &Path, stream: &str, hook_url: &str, extra: &str) -> PathBuf {
-    let path = dir.join("rotorwatch.toml");
-    let text = format!(
-        r#"
-data_dir = "{data}"
-[analysis]
-window = 4096
-hop = 1024
-kurtogram_every = 8
-[[streams]]
-name = "{stream}"
-channels = 2
-sample_rate_hz = {FS}
-max_frame_samples = {N}
-stale_after_ms = 60000
-[[channels]]
-id = "a"
-stream = "{stream}"
-index = 0
-machine = "m1"
-bearing = "cwru-6205"
-speed = {{ source = "fixed", rpm = 1800 }}
-[[channels]]
-id = "b"
-stream = "{stream}"
-index = 1
-machine = "m1"
-bearing = "cwru-6205"
-speed = {{ source = "fixed", rpm = 1800 }}
-[[alarms.rules]]
-name = "rms"
-kind = "limit"
-indicator = "rms_mps2"
-alert = 2.0
-danger = 5.0
-hysteresis = 0.1
-on_delay = 1
-off_delay = 1
-[[alarms.tokens]]
-name = "ops"
-token = "{TOKEN}"
-rights = ["ack"]
-[[alarms.webhooks]]
+    stack::rms_limit_config(
+        dir,
+        stream,
+        2,
+        &format!(
+            r#"[[alarms.webhooks]]
 name = "hook"
 url = "{hook_url}"
 secret = "{SECRET}"
 timeout_ms = 1000
-{extra}
-"#,
-        data = dir.join("data").display()
-    );
-    std::fs::write(&path, text).unwrap();
-    path
+{extra}"#
+        ),
+    )
 }
 
 fn publisher(stream: &str) -> FramePublisher {
-    let p = FramePublisher::new(
-        stream,
-        PublisherOptions {
-            max_block: Duration::from_millis(200),
-            max_frame_len: 2 * N,
-            own_signals: true,
-        },
-    )
-    .unwrap();
-    assert!(p.wait_for_subscribers(1, Duration::from_secs(10)));
-    p
+    stack::publisher(stream, 2)
 }
 
 /// Sends `frames` frames of a tone whose amplitude steps between 1 and 4 every 12
@@ -146,24 +48,7 @@ fn publisher(stream: &str) -> FramePublisher {
 fn publish(p: &mut FramePublisher, seq: &mut u64, frames: u64) {
     for _ in 0..frames {
         let a = if (*seq / 12) % 2 == 1 { 4.0 } else { 1.0 };
-        let mut payload = Vec::with_capacity(2 * N);
-        for gain in [1.0, 0.6] {
-            for i in 0..N {
-                let t = (*seq as usize * N + i) as f64 / FS;
-                payload.push((gain * a * (std::f64::consts::TAU * 437.0 * t).sin()) as f32);
-            }
-        }
-        let h = FrameHeader {
-            version: FRAME_ABI_VERSION,
-            channel_count: 2,
-            samples_per_channel: N as u32,
-            sample_rate_hz: FS,
-            seq: *seq,
-            first_sample_index: *seq * N as u64,
-            ..FrameHeader::default()
-        };
-        p.send(&h, &payload).unwrap();
-        *seq += 1;
+        stack::send_tone(p, seq, 2, a);
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -321,7 +206,7 @@ fn webhook_ids_are_unique_across_daemons_and_a_reset_and_kept_on_redelivery() {
     let mut run = |dir: &Path| {
         let stream = unique("ids");
         let cfg = config(dir, &stream, &url, "");
-        let d = Daemon::start(&cfg, free_port());
+        let d = Daemon::start(&cfg, free_port(), &[]);
         let mut p = publisher(&stream);
         let mut seq = 0;
         publish(&mut p, &mut seq, 60);
@@ -386,7 +271,7 @@ fn a_refused_notification_is_a_dead_letter_and_the_others_flow() {
         &format!("http://127.0.0.1:{hook_port}/hook"),
         "",
     );
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &[]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 60);
@@ -465,7 +350,7 @@ fn http_410_pauses_the_sink_visibly_and_a_resume_delivers_what_waited() {
             })
             .collect()
     };
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &[]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 36);
@@ -605,7 +490,7 @@ fn deliveries_resume_within_seconds_of_the_receivers_return() {
         &format!("http://127.0.0.1:{hook_port}/hook"),
         "",
     );
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &[]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 36);
@@ -672,7 +557,7 @@ fn secrets_in_webhook_urls_and_the_data_dir_are_not_shown() {
         &format!("http://user:PASSWORD@127.0.0.1:{closed}/hooks/PATHTOKEN?token=QUERYTOKEN"),
         "",
     );
-    let d = Daemon::start(&cfg, free_port());
+    let d = Daemon::start(&cfg, free_port(), &[]);
     let mut p = publisher(&stream);
     let mut seq = 0;
     publish(&mut p, &mut seq, 36);

@@ -3,8 +3,7 @@
 //! `rotorwatch serve` runs as its own process, fed through real iceoryx2 shared memory;
 //! what was not delivered stays in the real SQLite outbox.
 
-use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader};
-use rotorwatch::ingest::shm::{FramePublisher, PublisherOptions};
+use rotorwatch::ingest::shm::FramePublisher;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::Path;
@@ -17,51 +16,23 @@ mod stack;
 
 use stack::{BIN, free_port, must_get_json, request, unique, wait_until};
 
-const FS: f64 = 12_000.0;
-const N: usize = 1024;
 /// How long the receiver takes to answer each notification (successfully).
 const SLOW: Duration = Duration::from_secs(4);
 
 fn config(dir: &Path, stream: &str, hook_port: u16) -> std::path::PathBuf {
-    let path = dir.join("rotorwatch.toml");
-    let text = format!(
-        r#"
-data_dir = "{data}"
-[analysis]
-window = 4096
-hop = 1024
-[[streams]]
-name = "{stream}"
-channels = 1
-sample_rate_hz = {FS}
-max_frame_samples = {N}
-stale_after_ms = 60000
-[[channels]]
-id = "a"
-stream = "{stream}"
-index = 0
-machine = "m1"
-bearing = "cwru-6205"
-speed = {{ source = "fixed", rpm = 1800 }}
-[[alarms.rules]]
-name = "rms"
-kind = "limit"
-indicator = "rms_mps2"
-alert = 2.0
-danger = 5.0
-hysteresis = 0.1
-on_delay = 1
-off_delay = 1
-[[alarms.webhooks]]
+    stack::rms_limit_config(
+        dir,
+        stream,
+        1,
+        &format!(
+            r#"[[alarms.webhooks]]
 name = "slow"
 url = "http://127.0.0.1:{hook_port}/hook"
-secret = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw"
-timeout_ms = 30000
-"#,
-        data = dir.join("data").display()
-    );
-    std::fs::write(&path, text).unwrap();
-    path
+secret = "{}"
+timeout_ms = 30000"#,
+            stack::SECRET
+        ),
+    )
 }
 
 /// A receiver that reads each request whole, waits [`SLOW`], and answers 204: slow, but
@@ -108,23 +79,7 @@ fn slow_receiver(port: u16, stop: Arc<AtomicBool>) -> Arc<AtomicUsize> {
 fn publish(p: &mut FramePublisher, seq: &mut u64, frames: u64, amp: impl Fn(u64) -> f64) {
     for _ in 0..frames {
         let a = amp(*seq);
-        let payload: Vec<f32> = (0..N)
-            .map(|i| {
-                let t = (*seq as usize * N + i) as f64 / FS;
-                (a * (std::f64::consts::TAU * 437.0 * t).sin()) as f32
-            })
-            .collect();
-        let h = FrameHeader {
-            version: FRAME_ABI_VERSION,
-            channel_count: 1,
-            samples_per_channel: N as u32,
-            sample_rate_hz: FS,
-            seq: *seq,
-            first_sample_index: *seq * N as u64,
-            ..FrameHeader::default()
-        };
-        p.send(&h, &payload).unwrap();
-        *seq += 1;
+        stack::send_tone(p, seq, 1, a);
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -161,16 +116,7 @@ fn sigterm_exits_within_the_timeout_under_a_slow_receiver_and_idle_connections()
     wait_until("/healthz", Duration::from_secs(20), || {
         request(port, "GET", "/healthz", &[], b"").is_some_and(|(s, _)| s == 200)
     });
-    let mut p = FramePublisher::new(
-        &stream,
-        PublisherOptions {
-            max_block: Duration::from_millis(200),
-            max_frame_len: N,
-            own_signals: true,
-        },
-    )
-    .unwrap();
-    assert!(p.wait_for_subscribers(1, Duration::from_secs(10)));
+    let mut p = stack::publisher(&stream, 1);
     let mut seq = 0;
     // Steps up and down: a transition every few frames, each a notification.
     publish(&mut p, &mut seq, 96, |s| {

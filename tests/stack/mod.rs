@@ -253,3 +253,183 @@ impl Drop for Demo {
         let _ = self.child.wait();
     }
 }
+
+/// Sample rate of the streams that the alarm tests publish, Hz.
+pub const FS: f64 = 12_000.0;
+/// Samples per channel of one of their frames.
+pub const N: usize = 1024;
+/// The webhook secret of their sinks.
+pub const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
+/// The token with the `ack` right.
+pub const OPS_TOKEN: &str = "ack-token-0123456789";
+
+/// A configuration file in `dir` for the alarm tests: `channels` (1 or 2) channels `a`
+/// and `b` of `stream`, a 4096-sample window every 1024, one limit rule on the RMS
+/// (alert 2, danger 5 m/s², one window each way), the `ack` token, then `extra` (sinks,
+/// more tokens, retention).
+pub fn rms_limit_config(dir: &Path, stream: &str, channels: usize, extra: &str) -> PathBuf {
+    let path = dir.join("rotorwatch.toml");
+    let mut text = format!(
+        r#"
+data_dir = "{data}"
+[analysis]
+window = 4096
+hop = 1024
+kurtogram_every = 8
+[[streams]]
+name = "{stream}"
+channels = {channels}
+sample_rate_hz = {FS}
+max_frame_samples = {N}
+stale_after_ms = 60000
+"#,
+        data = dir.join("data").display()
+    );
+    for (index, id) in ["a", "b"].iter().take(channels).enumerate() {
+        text.push_str(&format!(
+            r#"[[channels]]
+id = "{id}"
+stream = "{stream}"
+index = {index}
+machine = "m1"
+bearing = "cwru-6205"
+speed = {{ source = "fixed", rpm = 1800 }}
+"#
+        ));
+    }
+    text.push_str(&format!(
+        r#"[[alarms.rules]]
+name = "rms"
+kind = "limit"
+indicator = "rms_mps2"
+alert = 2.0
+danger = 5.0
+hysteresis = 0.1
+on_delay = 1
+off_delay = 1
+[[alarms.tokens]]
+name = "ops"
+token = "{OPS_TOKEN}"
+rights = ["ack"]
+{extra}
+"#
+    ));
+    std::fs::write(&path, text).expect("the configuration is written");
+    path
+}
+
+/// A publisher on `stream` for frames of `channels` × [`N`] samples, once the daemon
+/// has subscribed.
+pub fn publisher(stream: &str, channels: usize) -> rotorwatch::ingest::shm::FramePublisher {
+    let p = rotorwatch::ingest::shm::FramePublisher::new(
+        stream,
+        rotorwatch::ingest::shm::PublisherOptions {
+            max_block: Duration::from_millis(200),
+            max_frame_len: channels * N,
+            own_signals: true,
+        },
+    )
+    .expect("a publisher");
+    assert!(p.wait_for_subscribers(1, Duration::from_secs(10)));
+    p
+}
+
+/// Sends frame `*seq` of a 437 Hz tone of amplitude `amp` m/s² on every channel of the
+/// publisher (the second channel at 0.6 of it), and counts it.
+pub fn send_tone(
+    p: &mut rotorwatch::ingest::shm::FramePublisher,
+    seq: &mut u64,
+    channels: usize,
+    amp: f64,
+) {
+    use rotorwatch::ingest::frame::{FRAME_ABI_VERSION, FrameHeader};
+    let mut payload = Vec::with_capacity(channels * N);
+    for gain in [1.0, 0.6].iter().take(channels) {
+        for i in 0..N {
+            let t = (*seq as usize * N + i) as f64 / FS;
+            payload.push((gain * amp * (std::f64::consts::TAU * 437.0 * t).sin()) as f32);
+        }
+    }
+    let h = FrameHeader {
+        version: FRAME_ABI_VERSION,
+        channel_count: channels as u32,
+        samples_per_channel: N as u32,
+        sample_rate_hz: FS,
+        seq: *seq,
+        first_sample_index: *seq * N as u64,
+        ..FrameHeader::default()
+    };
+    p.send(&h, &payload).expect("the frame is sent");
+    *seq += 1;
+}
+
+/// `rotorwatch serve --config FILE` as a child process on `port`, its log in a file
+/// beside the configuration; killed when dropped.
+pub struct Daemon {
+    child: Option<Child>,
+    /// Its HTTP port on 127.0.0.1.
+    pub port: u16,
+    log: PathBuf,
+}
+
+impl Daemon {
+    /// Starts the daemon with `args` after the configuration and waits until `/healthz`
+    /// answers. A token from the test's own environment is not passed on.
+    pub fn start(config: &Path, port: u16, args: &[&str]) -> Daemon {
+        let log = config.with_extension(format!("{port}.log"));
+        let child = Command::new(BIN)
+            .args(["serve", "--config"])
+            .arg(config)
+            .args(["--bind", &format!("127.0.0.1:{port}")])
+            .args(args)
+            .env_remove("ROTORWATCH_API_TOKEN")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).expect("a log file"))
+            .spawn()
+            .expect("rotorwatch serve starts");
+        let mut d = Daemon {
+            child: Some(child),
+            port,
+            log,
+        };
+        let t0 = Instant::now();
+        while request(port, "GET", "/healthz", &[], b"").is_none_or(|(s, _)| s != 200) {
+            if let Some(Ok(Some(status))) = d.child.as_mut().map(Child::try_wait) {
+                panic!("rotorwatch serve exited ({status}):\n{}", d.log());
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "/healthz did not answer within 20 s:\n{}",
+                d.log()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        d
+    }
+
+    /// Kills the daemon with SIGKILL, as a crash or the OOM killer would.
+    pub fn kill9(mut self) {
+        if let Some(mut c) = self.child.take() {
+            Command::new("kill")
+                .args(["-KILL", &c.id().to_string()])
+                .status()
+                .expect("kill runs");
+            c.wait().expect("the killed daemon is reaped");
+        }
+    }
+
+    /// What the daemon logged so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().ok();
+            c.wait().ok();
+        }
+    }
+}

@@ -16,11 +16,10 @@
 //!
 //! `--http-rps` runs each N once per rate given, in that order, with that many
 //! `GET /api/v1/channels` a second (new connection each, paced on a fixed schedule from
-//! four client threads) during the measured period: the runs at 0 and at the rate, taken
-//! in turn, show whether HTTP load disturbs the analysis.
+//! four client threads at the lowest priority, `SCHED_IDLE`) during the measured period:
+//! the runs at 0 and at the rate, taken in turn, show whether HTTP load disturbs the
+//! analysis.
 //!
-//! ```text
-//! ```
 //! A run passes when it has zero gaps, zero skipped windows, every window real time asks
 //! for, and a p99 latency under 50 ms.
 
@@ -264,6 +263,24 @@ impl HttpLoad {
     }
 }
 
+/// Puts the calling client thread behind everything else on the machine: nice 19 and,
+/// where `chrt` is there, `SCHED_IDLE`. On two shared cores the load generator's own CPU
+/// would otherwise compete with the daemon it measures, where a browser or a scraper
+/// runs on another host; what remains is the daemon's own cost of serving.
+fn stand_back() {
+    let _ = rustix::process::setpriority_process(None, 19);
+    if let Some(tid) = std::fs::read_link("/proc/thread-self")
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+    {
+        let _ = Command::new("chrt")
+            .args(["--idle", "--pid", "0", &tid])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+    }
+}
+
 /// `rps` requests a second of `GET /api/v1/channels` for `span`, from four threads on a
 /// fixed schedule (a late request does not move the next ones); `None` at rate 0.
 fn http_load(port: u16, rps: f64, span: Duration) -> Option<std::thread::JoinHandle<HttpLoad>> {
@@ -277,6 +294,7 @@ fn http_load(port: u16, rps: f64, span: Duration) -> Option<std::thread::JoinHan
         let workers: Vec<_> = (0..THREADS)
             .map(|k| {
                 std::thread::spawn(move || {
+                    stand_back();
                     let mut got = HttpLoad {
                         ok: 0,
                         failed: 0,

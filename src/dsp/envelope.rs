@@ -297,35 +297,54 @@ pub fn ses(
         }
     };
     let (win, win_power) = (&sc.windows[wi].0, sc.windows[wi].1);
-    sc.seg.resize(seg_len, 0.0);
-    sc.spec.resize(seg_len / 2 + 1, Complex32::new(0.0, 0.0));
-    let mut power = vec![0.0f32; seg_len / 2 + 1];
+    // The buffers stay at the longest length seen and lend a prefix: every value of the
+    // prefix is written before it is read, so growing them (zero-filling) band after
+    // band of a different length would be work for nothing.
+    let bins = seg_len / 2 + 1;
+    if sc.seg.len() < seg_len {
+        sc.seg.resize(seg_len, 0.0);
+    }
+    if sc.spec.len() < bins {
+        sc.spec.resize(bins, Complex32::new(0.0, 0.0));
+    }
+    let (seg, spec) = (&mut sc.seg[..seg_len], &mut sc.spec[..bins]);
     let total_mean = super::stats::mean(&sc.e);
+    let norm = 1.0 / (segments as f64 * win_power * total_mean * total_mean).max(f64::MIN_POSITIVE);
     // The squared envelope less its mean over the whole block: a segment's own mean
     // differs by a slow wobble that the Hann window keeps within the first two bins,
     // below every line tested.
     let m32 = total_mean as f32;
+    // The first segment's powers are written (0 + p is p, bit for bit), the others
+    // added, and the last one's sum is scaled as it is formed: no zeroed vector and no
+    // pass of its own for the normalisation.
+    let mut power = Vec::with_capacity(bins);
     for s in 0..segments {
         let part = &sc.e[s * hop..s * hop + seg_len];
-        for ((d, &v), &wv) in sc.seg.iter_mut().zip(part).zip(win) {
+        for ((d, &v), &wv) in seg.iter_mut().zip(part).zip(win) {
             *d = (v - m32) * wv;
         }
-        fft.rfft(&mut sc.seg, &mut sc.spec);
-        for (p, c) in power.iter_mut().zip(&sc.spec) {
-            *p += c.norm_sqr();
+        fft.rfft(seg, spec);
+        let scale = |p: f32| (f64::from(p) * norm) as f32;
+        match (s == 0, s + 1 == segments) {
+            (true, true) => power.extend(spec.iter().map(|c| scale(c.norm_sqr()))),
+            (true, false) => power.extend(spec.iter().map(|c| c.norm_sqr())),
+            (false, false) => {
+                for (p, c) in power.iter_mut().zip(spec.iter()) {
+                    *p += c.norm_sqr();
+                }
+            }
+            (false, true) => {
+                for (p, c) in power.iter_mut().zip(spec.iter()) {
+                    *p = scale(*p + c.norm_sqr());
+                }
+            }
         }
     }
-    let norm = 1.0 / (segments as f64 * win_power * total_mean * total_mean).max(f64::MIN_POSITIVE);
     let k = segments as f64;
     EnvelopeSpectrum {
         band,
         df_hz: rate / seg_len as f64,
-        power: {
-            for p in power.iter_mut() {
-                *p = (f64::from(*p) * norm) as f32;
-            }
-            power
-        },
+        power,
         segments,
         dof: if segments > 1 { 2.0 * k / 1.056 } else { 2.0 },
         valid_hz: ((oversample - 1.0) * width).min(width),

@@ -772,6 +772,10 @@ fn schedule(
     }
     while !stop.load(Ordering::Relaxed) {
         let mut new_jobs = Vec::new();
+        // The clock is read at most once a tick, and only for a channel whose stream may
+        // have gone quiet: nearly every channel is between hops on nearly every tick,
+        // and thousands of clock reads every 2 ms would only say "not quiet" again.
+        let mut now_ns = None;
         for (si, s) in streams.iter().enumerate() {
             // Arrival first: the samples it covers were counted before it was stored.
             let arrived_ns = s.stats.last_frame_at_ns.load(Ordering::Acquire);
@@ -809,15 +813,18 @@ fn schedule(
                 // more window ending at its last sample.
                 if written < due {
                     let end = c.analysed_end.load(Ordering::Relaxed);
-                    let quiet_ns = monotonic_ns().saturating_sub(arrived_ns);
-                    if end == 0 || written <= end || quiet_ns < TAIL_IDLE.as_nanos() as u64 {
+                    if end == 0 || written <= end {
+                        continue;
+                    }
+                    let now = *now_ns.get_or_insert_with(monotonic_ns);
+                    if now.saturating_sub(arrived_ns) < TAIL_IDLE.as_nanos() as u64 {
                         continue;
                     }
                     c.pending.store(true, Ordering::Release);
                     // Due now, not when its last frame came: its latency is its own.
                     new_jobs.push(Job {
                         channel: ci,
-                        arrived_ns: monotonic_ns(),
+                        arrived_ns: now,
                         burst: None,
                     });
                     continue;

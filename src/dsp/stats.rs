@@ -88,21 +88,27 @@ fn moments_about(x: &[f32], mean: f64, hi: f32, lo: f32) -> (f64, f64, usize, us
     let m = mean as f32;
     let (mut s2, mut s4) = (0.0f64, 0.0f64);
     let (mut at_hi, mut at_lo) = (0usize, 0usize);
+    // One buffer for every block: every value of its prefix is written before it is read.
+    let mut squares = [0.0f32; BLOCK];
     for block in x.chunks(BLOCK) {
-        let mut squares = [0.0f32; BLOCK];
         let squares = &mut squares[..block.len()];
+        // The samples at the extremes are counted in `u32` lanes (four to a register) in
+        // the pass that forms the squares: counted with `filter().count()` over the
+        // whole slice the comparisons went two to a register into 64-bit counts, and
+        // took half the time of these statistics; in passes of their own they read the
+        // block twice more.
+        let (mut n_hi, mut n_lo) = (0u32, 0u32);
         for (q, &v) in squares.iter_mut().zip(block) {
             let d = v - m;
             *q = d * d;
+            n_hi += u32::from(v == hi);
+            n_lo += u32::from(v == lo);
         }
         let (q1, q2) = sum_and_sum_of_squares(squares);
         s2 += q1;
         s4 += q2;
-        // Counted in `u32` (four to a register), while the block is in cache: counted
-        // with `filter().count()` over the whole slice the comparisons went two to a
-        // register into 64-bit counts, and took half the time of these statistics.
-        at_hi += block.iter().map(|&v| u32::from(v == hi)).sum::<u32>() as usize;
-        at_lo += block.iter().map(|&v| u32::from(v == lo)).sum::<u32>() as usize;
+        at_hi += n_hi as usize;
+        at_lo += n_lo as usize;
     }
     (s2, s4, at_hi, at_lo)
 }

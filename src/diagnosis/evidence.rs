@@ -107,13 +107,18 @@ pub fn mean_from_median(median: f64, dof: f64) -> f64 {
 /// ln I_x(p, q), the log of the regularised incomplete beta function, accurate far into
 /// the lower tail (small x), by its continued fraction (modified Lentz).
 pub fn ln_beta_i(p: f64, q: f64, x: f64) -> f64 {
+    ln_beta_i_with(p, q, ln_gamma(q), x)
+}
+
+/// As [`ln_beta_i`], given ln Γ(q).
+fn ln_beta_i_with(p: f64, q: f64, ln_gamma_q: f64, x: f64) -> f64 {
     if x <= 0.0 {
         return f64::NEG_INFINITY;
     }
     if x >= 1.0 {
         return 0.0;
     }
-    let ln_front = p * x.ln() + q * (-x).ln_1p() - (ln_gamma(p) + ln_gamma(q) - ln_gamma(p + q));
+    let ln_front = p * x.ln() + q * (-x).ln_1p() - (ln_gamma(p) + ln_gamma_q - ln_gamma(p + q));
     if x < (p + 1.0) / (p + q + 2.0) {
         ln_front + beta_cf(p, q, x).ln() - p.ln()
     } else {
@@ -177,17 +182,59 @@ pub struct FloorEstimate {
 /// a bin with its neighbours (|ρ|² = 4/9 for the next, 1/36 for the one after), which
 /// multiplies the variance of an estimate from many bins by 1 + 2·(4/9 + 1/36).
 pub fn floor_dof(dof: f64, floor: FloorEstimate) -> f64 {
-    let a = (dof / 2.0).max(0.5);
-    let t = 1.0 - 1.0 / (9.0 * a);
-    let m = t * t * t;
-    let ln_fm_m = a * a.ln() + a * m.ln() - a * m - ln_gamma(a);
-    let per_bin = 0.25 * (-2.0 * ln_fm_m).exp();
-    let correlation = if floor.hann {
-        1.0 + 2.0 * (4.0 / 9.0 + 1.0 / 36.0)
-    } else {
-        1.0
-    };
-    2.0 * floor.bins.max(1) as f64 / (per_bin * correlation)
+    FloorEvidence::new(dof).floor_dof(floor)
+}
+
+/// What [`evidence_over_floor`] computes from the degrees of freedom alone (Γ functions,
+/// logarithms and an exponential), computed once for a spectrum whose many lines share
+/// them instead of once a line.
+#[derive(Debug, Clone, Copy)]
+pub struct FloorEvidence {
+    dof: f64,
+    /// ln Γ(dof / 2).
+    ln_gamma_a: f64,
+    /// The divisor of [`floor_dof`] per bin, without and with a Hann window.
+    per_bin: [f64; 2],
+}
+
+impl FloorEvidence {
+    /// The parts of the evidence of bins with `dof` degrees of freedom.
+    pub fn new(dof: f64) -> FloorEvidence {
+        let a = (dof / 2.0).max(0.5);
+        let t = 1.0 - 1.0 / (9.0 * a);
+        let m = t * t * t;
+        let ln_gamma_a = ln_gamma(a);
+        let ln_fm_m = a * a.ln() + a * m.ln() - a * m - ln_gamma_a;
+        let per_bin = 0.25 * (-2.0 * ln_fm_m).exp();
+        let hann = 1.0 + 2.0 * (4.0 / 9.0 + 1.0 / 36.0);
+        FloorEvidence {
+            dof,
+            // The same value unless dof < 1, where `a` was raised to 0.5.
+            ln_gamma_a: if a == dof / 2.0 {
+                ln_gamma_a
+            } else {
+                ln_gamma(dof / 2.0)
+            },
+            per_bin: [per_bin, per_bin * hann],
+        }
+    }
+
+    /// [`floor_dof`] of these bins.
+    pub fn floor_dof(&self, floor: FloorEstimate) -> f64 {
+        2.0 * floor.bins.max(1) as f64 / self.per_bin[usize::from(floor.hann)]
+    }
+
+    /// [`evidence_over_floor`] of these bins.
+    pub fn evidence(&self, ratio: f64, window_bins: usize, floor: FloorEstimate) -> f64 {
+        if ratio.is_nan() || ratio <= 0.0 {
+            return 0.0;
+        }
+        let a = self.dof / 2.0;
+        let b = self.floor_dof(floor) / 2.0;
+        // P(F(2a, 2b) > r) = I_x(b, a) with x = b / (b + a·r).
+        let ln_q = ln_beta_i_with(b, a, self.ln_gamma_a, b / (b + a * ratio));
+        window_evidence(ln_q, window_bins)
+    }
 }
 
 /// Evidence (−log10 probability) that a peak of `ratio` times the floor, the largest of
@@ -197,11 +244,7 @@ pub fn evidence_over_floor(ratio: f64, dof: f64, window_bins: usize, floor: Floo
     if ratio.is_nan() || ratio <= 0.0 {
         return 0.0;
     }
-    let a = dof / 2.0;
-    let b = floor_dof(dof, floor) / 2.0;
-    // P(F(2a, 2b) > r) = I_x(b, a) with x = b / (b + a·r).
-    let ln_q = ln_beta_i(b, a, b / (b + a * ratio));
-    window_evidence(ln_q, window_bins)
+    FloorEvidence::new(dof).evidence(ratio, window_bins, floor)
 }
 
 /// Evidence (−log10 probability) that a peak of `ratio` times the floor mean, the largest

@@ -12,7 +12,7 @@
 //! The shaft harmonics are tested too: they belong to no bearing class, but a line that
 //! coincides with one proves nothing about the bearing.
 
-use super::evidence::{FloorEstimate, evidence_over_floor, mean_from_median};
+use super::evidence::{FloorEstimate, FloorEvidence, mean_from_median};
 use super::verdict::FaultClass;
 use crate::bearing::{DefectFrequencies, Family};
 use crate::dsp::EnvelopeSpectrum;
@@ -256,6 +256,7 @@ struct Window {
 /// is outside the window (its skirt leaks in) and the best interior peak is taken instead.
 fn test_window(
     ses: &EnvelopeSpectrum,
+    floor_evidence: &FloorEvidence,
     centre: f64,
     tol: f64,
     max_hz: f64,
@@ -304,7 +305,7 @@ fn test_window(
             bins: floor_bins,
             hann: true,
         };
-        w.evidence = evidence_over_floor(ratio, ses.dof, hi + 1 - lo, estimate);
+        w.evidence = floor_evidence.evidence(ratio, hi + 1 - lo, estimate);
     }
     w
 }
@@ -332,6 +333,8 @@ pub fn check_lines(
     let max_hz = ses.max_hz().min(ses.valid_hz);
     let narrow = |hz: f64| (1.5 * df).max(0.003 * hz);
     let mut out: Vec<LineCheck> = Vec::with_capacity(64);
+    // Every line of the spectrum shares its degrees of freedom.
+    let floor_evidence = FloorEvidence::new(ses.dof);
     let push = |out: &mut Vec<LineCheck>,
                 kind: LineKind,
                 class: FaultClass,
@@ -341,7 +344,7 @@ pub fn check_lines(
                 carrier_found: bool,
                 scratch: &mut Vec<f32>|
      -> Found {
-        let w = test_window(ses, centre, tol, max_hz, scratch);
+        let w = test_window(ses, &floor_evidence, centre, tol, max_hz, scratch);
         out.push(LineCheck {
             kind,
             label: kind.shared_label(),

@@ -409,6 +409,36 @@ mod tests {
     }
 
     #[test]
+    fn ses_after_a_longer_band_gives_the_same_bits_as_fresh_scratch() {
+        // The scratch lends a prefix of buffers left longer (and dirty) by an earlier
+        // band: nothing of it may leak into a shorter band's spectrum.
+        let mut fft = FftEngine::new();
+        let fs = 12_000.0;
+        let x = impulse_train(fs, 60_000, 97.0, 3_000.0, 0.03, 0.3, 2);
+        let w = whiten(&mut fft, fs, &x).unwrap();
+        let band = |lo_hz, hi_hz| Band {
+            lo_hz,
+            hi_hz,
+            level: 2.0,
+            kurtosis: 0.0,
+        };
+        let mut used = SesScratch::default();
+        let wide = ses(&mut fft, &w, band(0.0, 6_000.0), 0.5, 2_000.0, &mut used);
+        for (b, df) in [
+            (band(2_000.0, 4_000.0), 0.75),
+            (band(3_000.0, 3_500.0), 2.0),
+        ] {
+            let again = ses(&mut fft, &w, b, df, 2_000.0, &mut used);
+            let fresh = ses(&mut fft, &w, b, df, 2_000.0, &mut SesScratch::default());
+            assert!(again.power.len() < wide.power.len());
+            assert_eq!(again.segments, fresh.segments);
+            let bits =
+                |e: &EnvelopeSpectrum| e.power.iter().map(|p| p.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&again), bits(&fresh));
+        }
+    }
+
+    #[test]
     fn whitened_bins_have_unit_magnitude_and_smooth_length() {
         let mut fft = FftEngine::new();
         let x = impulse_train(10_000.0, 121_265, 50.0, 2_000.0, 0.05, 0.1, 4);

@@ -231,10 +231,12 @@ pub fn run(args: &AnalyzeArgs) -> Result<ExitCode> {
         }
         .into());
     }
+    // The separated view is shown, never weighed (see `Report::separated`).
     let mut analyzer = Analyzer::new(Settings {
         fixed_band_hz: band,
         ..Settings::default()
-    });
+    })
+    .with_separated_view();
     let library = Library::load(&args.library);
     if let Err(e) = &library
         && (args.json || args.quiet || args.files.len() > 1)
@@ -839,6 +841,48 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+    }
+    if let Some(v) = &r.separated {
+        let _ = writeln!(
+            s,
+            "separated discrete lines removed: {} bins ({:.0} % of the power, bins above {:.1}x their floor); lines from evidence {:.1}; not weighed in the verdict",
+            v.separation.removed_bins,
+            100.0 * v.separation.removed_power_fraction,
+            v.separation.threshold_ratio,
+            v.line_threshold
+        );
+        for (i, b) in v.bands.iter().enumerate() {
+            let band = b.ses.band;
+            let lines: Vec<String> = b
+                .lines
+                .iter()
+                .filter(|l| {
+                    l.testable && l.class != FaultClass::Normal && l.evidence >= v.line_threshold
+                })
+                .map(|l| format!("{} {:.2} Hz ev {:.1}", l.label, l.found_hz, l.evidence))
+                .collect();
+            let _ = writeln!(
+                s,
+                "          {}{:.0}–{:.0} Hz ({}, SK {:.2}): {}; lines {}",
+                if Some(i) == v.chosen { "* " } else { "" },
+                band.lo_hz,
+                band.hi_hz,
+                b.role,
+                band.kurtosis,
+                b.classes
+                    .iter()
+                    .filter(|c| c.class != FaultClass::Cage)
+                    .map(|c| format!("{} {:.1}", c.class, c.score))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if lines.is_empty() {
+                    "none significant".to_string()
+                } else {
+                    lines.join(", ")
+                }
+            );
+        }
+        let _ = writeln!(s, "          alone it would read: {}", v.verdict.summary());
     }
     let _ = writeln!(s, "verdict   {}", r.verdict.summary());
     for e in &r.verdict.evidence {

@@ -101,6 +101,34 @@ pub struct Report {
     pub raw_ftf_evidence: f64,
     /// The conclusion.
     pub verdict: Verdict,
+    /// The separated view, when the analyzer forms it ([`Analyzer::with_separated_view`]);
+    /// it does not enter the verdict.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub separated: Option<SeparatedView>,
+}
+
+/// The block's random part (its discrete lines removed, [`crate::dsp::drs`]) analysed as
+/// the block is: the kurtogram of the residual itself (Smith & Randall's method 3, MSSP
+/// 2015), the envelope spectra of its candidate bands, the same line checks, class
+/// evidence and rules. Shown beside the report; the verdict does not read it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SeparatedView {
+    /// What the separation removed.
+    pub separation: crate::dsp::drs::Separation,
+    /// The residual's kurtogram's best band from the lowest demodulation band up.
+    pub kurtogram_best: Option<Band>,
+    /// Evidence a single line needed to count here: corrected for every line tried in
+    /// both views, so a line seen only here passes a stricter test than one seen there.
+    pub line_threshold: f64,
+    /// The candidate bands of the residual (roles prefixed `separated`).
+    pub bands: Vec<BandResult>,
+    /// The demodulation band of each entry of `bands`, with its spectral kurtosis (a
+    /// band result's own SES is not serialised).
+    pub bands_hz: Vec<Band>,
+    /// Index into `bands` of the band that carries `verdict`.
+    pub chosen: Option<usize>,
+    /// What the rules conclude from these bands alone.
+    pub verdict: Verdict,
 }
 
 impl Report {
@@ -126,6 +154,10 @@ pub struct Analyzer {
     white_buf: Vec<f32>,
     spare_white: Option<crate::dsp::Whitened>,
     spare_sub_white: Option<crate::dsp::Whitened>,
+    spare_residual: Option<crate::dsp::Whitened>,
+    /// Whether the separated view is formed (off by default: it nearly doubles the
+    /// transforms of a window).
+    separated_view: bool,
     /// The settings in force.
     pub settings: Settings,
 }
@@ -137,6 +169,12 @@ impl Analyzer {
             settings,
             ..Default::default()
         }
+    }
+
+    /// With the separated view ([`Report::separated`]) formed for every block.
+    pub fn with_separated_view(mut self) -> Self {
+        self.separated_view = true;
+        self
     }
 
     /// FFTs performed so far.
@@ -222,6 +260,7 @@ impl Analyzer {
                 reason: Reason::BlockTooShort,
                 evidence: Vec::new(),
             },
+            separated: None,
         };
         if let Some(cause) = stats.no_signal_reason() {
             report.verdict.reason = Reason::NoSignal { cause };
@@ -284,6 +323,11 @@ impl Analyzer {
             kurtosis: 0.0,
         };
         let mut candidates: Vec<(&'static str, Band)> = Vec::new();
+        // Level 0 is the full band, whose SES (and spectral kurtosis) is formed anyway.
+        let lv: Vec<(f64, usize)> = levels(fs_hz, min_band, self.settings.kurtogram_max_level)
+            .into_iter()
+            .filter(|&(level, _)| level > 0.0)
+            .collect();
         if let Some((lo, hi)) = fixed_band_hz {
             candidates.push((
                 "fixed",
@@ -295,11 +339,6 @@ impl Analyzer {
                 },
             ));
         } else {
-            // Level 0 is the full band, whose SES (and spectral kurtosis) is formed anyway.
-            let lv: Vec<(f64, usize)> = levels(fs_hz, min_band, self.settings.kurtogram_max_level)
-                .into_iter()
-                .filter(|&(level, _)| level > 0.0)
-                .collect();
             // The kurtogram reads at most `kurtogram_samples` from the block's middle: the
             // spectral kurtosis of a repetitive fault is as plain in a second as in ten,
             // and the tree is most of the cost of a block.
@@ -352,25 +391,62 @@ impl Analyzer {
         // SES resolution: fine enough to separate FTF sidebands (FTF/8), never finer
         // than needed (0.1 Hz).
         let df_target = (frequencies.ftf_hz / 8.0).max(0.1);
+        let (mut bands, tested) =
+            self.band_results(&white, &candidates, &frequencies, df_target, min_band);
+        // A line counts when its probability under noise, times every line tried in every
+        // band, stays below the family-wise false-alarm probability.
+        let threshold = -(self.settings.false_alarm / tested.max(1) as f64).log10();
+        score_bands(&mut bands, threshold);
+        report.line_threshold = threshold;
+        report.bands = bands;
+        let peak_threshold =
+            -(self.settings.false_alarm / report.bands.len().max(1) as f64).log10();
+        super::rules::decide(&mut report, peak_threshold);
+        if self.separated_view {
+            let view = self.separated(
+                &white,
+                &report,
+                &lv,
+                fixed_band_hz,
+                tested,
+                df_target,
+                min_band,
+            );
+            report.separated = Some(view);
+        }
+        self.spare_white = Some(white);
+        report
+    }
+
+    /// The SES, line checks and strongest peaks of each candidate band of `w`, and the
+    /// count of lines tested.
+    fn band_results(
+        &mut self,
+        w: &crate::dsp::Whitened,
+        candidates: &[(&'static str, Band)],
+        frequencies: &DefectFrequencies,
+        df_target: f64,
+        min_band: f64,
+    ) -> (Vec<BandResult>, usize) {
         let search = SearchSettings {
             slip: self.settings.slip,
             harmonics: self.settings.harmonics,
         };
         let mut bands = Vec::with_capacity(candidates.len());
         let mut tested = 0usize;
-        for (role, band) in candidates {
+        for &(role, band) in candidates {
             let mut spectrum = ses(
                 &mut self.fft,
-                &white,
+                w,
                 band,
                 df_target,
                 min_band,
                 &mut self.ses_scratch,
             );
-            if role == "full band" {
+            if role.ends_with("full band") {
                 spectrum.band.kurtosis = spectrum.kurtosis;
             }
-            let lines = check_lines(&spectrum, &frequencies, &search, &mut self.median_scratch);
+            let lines = check_lines(&spectrum, frequencies, &search, &mut self.median_scratch);
             tested += lines.iter().filter(|l| l.testable).count();
             let top_peaks = strongest_peaks(&spectrum, min_band / 1.1, &mut self.median_scratch);
             bands.push(BandResult {
@@ -381,26 +457,107 @@ impl Analyzer {
                 classes: Vec::new(),
             });
         }
-        // A line counts when its probability under noise, times every line tried in every
-        // band, stays below the family-wise false-alarm probability.
-        let threshold = -(self.settings.false_alarm / tested.max(1) as f64).log10();
-        for b in &mut bands {
-            let df = b.ses.df_hz;
-            // A bearing line that sits on a significant shaft harmonic proves nothing
-            // about the bearing.
-            let on_shaft = |l: &LineCheck| on_shaft_harmonic(l, &b.lines, threshold, df);
-            b.classes = FaultClass::DEFECTS
-                .iter()
-                .map(|&c| score_class(c, &b.lines, threshold, &on_shaft))
-                .collect();
+        (bands, tested)
+    }
+
+    /// The separated view of the block whose whitened spectrum is `white` (see
+    /// [`SeparatedView`]); `tested` lines were tried in the whitened view.
+    #[allow(clippy::too_many_arguments)]
+    fn separated(
+        &mut self,
+        white: &crate::dsp::Whitened,
+        report: &Report,
+        lv: &[(f64, usize)],
+        fixed_band_hz: Option<(f64, f64)>,
+        tested: usize,
+        df_target: f64,
+        min_band: f64,
+    ) -> SeparatedView {
+        let (residual, separation) = crate::dsp::drs::separate(
+            white,
+            self.settings.false_alarm,
+            self.spare_residual.take(),
+            &mut self.median_scratch,
+        );
+        let nyq = report.fs_hz / 2.0;
+        let mut candidates: Vec<(&'static str, Band)> = Vec::new();
+        let mut kurtogram_best = None;
+        if let Some((lo, hi)) = fixed_band_hz {
+            candidates.push((
+                "separated fixed",
+                Band {
+                    lo_hz: lo,
+                    hi_hz: hi,
+                    level: f64::NAN,
+                    kurtosis: 0.0,
+                },
+            ));
+        } else {
+            let full = Band {
+                lo_hz: 0.0,
+                hi_hz: nyq,
+                level: 0.0,
+                kurtosis: 0.0,
+            };
+            candidates.push(("separated full band", full));
+            // The residual's own kurtogram: not whitened, its resonances keep their
+            // height, and the band it picks may differ from the whitened view's.
+            let k = kurtogram_with(&mut self.fft, &residual, lv, &mut self.ses_scratch);
+            if let Some(best) = k.best_from(min_band).map(|c| c.band)
+                && best.level > 0.0
+            {
+                kurtogram_best = Some(best);
+                candidates.push(("separated kurtogram best", best));
+                if let Some(other) = k.best_elsewhere(&best, min_band).map(|c| c.band)
+                    && other.level > 0.0
+                {
+                    candidates.push(("separated kurtogram best elsewhere", other));
+                }
+            }
         }
-        report.line_threshold = threshold;
-        report.bands = bands;
+        let frequencies = report.frequencies;
+        let (mut bands, sep_tested) =
+            self.band_results(&residual, &candidates, &frequencies, df_target, min_band);
+        self.spare_residual = Some(residual);
+        let threshold = -(self.settings.false_alarm / (tested + sep_tested).max(1) as f64).log10();
+        score_bands(&mut bands, threshold);
         let peak_threshold =
-            -(self.settings.false_alarm / report.bands.len().max(1) as f64).log10();
-        super::rules::decide(&mut report, peak_threshold);
-        self.spare_white = Some(white);
-        report
+            -(self.settings.false_alarm / (report.bands.len() + bands.len()).max(1) as f64).log10();
+        // The same rules on these bands alone, through a report that holds them.
+        let mut alone = Report {
+            bands,
+            chosen: None,
+            line_threshold: threshold,
+            kurtogram: None,
+            separated: None,
+            verdict: report.verdict.clone(),
+            speed_note: String::new(),
+            ..*report
+        };
+        super::rules::decide(&mut alone, peak_threshold);
+        SeparatedView {
+            separation,
+            kurtogram_best,
+            line_threshold: threshold,
+            bands_hz: alone.bands.iter().map(|b| b.ses.band).collect(),
+            bands: alone.bands,
+            chosen: alone.chosen,
+            verdict: alone.verdict,
+        }
+    }
+}
+
+/// The class evidence of every band, against `threshold`.
+fn score_bands(bands: &mut [BandResult], threshold: f64) {
+    for b in bands {
+        let df = b.ses.df_hz;
+        // A bearing line that sits on a significant shaft harmonic proves nothing
+        // about the bearing.
+        let on_shaft = |l: &LineCheck| on_shaft_harmonic(l, &b.lines, threshold, df);
+        b.classes = FaultClass::DEFECTS
+            .iter()
+            .map(|&c| score_class(c, &b.lines, threshold, &on_shaft))
+            .collect();
     }
 }
 

@@ -1,6 +1,6 @@
 //! Signal processing for vibration analysis: planned FFTs with reused scratch, the
-//! amplitude-corrected Hann spectrum, the analytic signal, cepstrum pre-whitening, the
-//! squared envelope spectrum of a band, the fast kurtogram, time-domain statistics, peak
+//! amplitude-corrected Hann spectrum, the analytic signal, cepstrum pre-whitening,
+//! discrete/random separation, the squared envelope spectrum of a band, the fast kurtogram, time-domain statistics, peak
 //! search with interpolation, integration to velocity, and anti-alias decimation and
 //! resampling.
 //!
@@ -9,6 +9,7 @@
 //! deliver and what the FFTs run fastest on); long sums are `f64`, joined from short
 //! blocks summed in `f32` lanes.
 
+pub mod drs;
 pub mod envelope;
 pub mod fft;
 pub mod kurtogram;

@@ -1031,6 +1031,36 @@ mod tests {
         }
     }
 
+    /// The separated view is shown beside the report and changes nothing in it; its
+    /// cost is its own kurtogram and SES, printed for the daemon-sized window.
+    #[test]
+    fn the_separated_view_leaves_the_report_as_it_was() {
+        let cat = Catalogue::builtin();
+        let b = cat.get("cwru-6205").unwrap();
+        let f = b.orders().at(SHAFT_HZ);
+        let x = fault(f.bpfo_hz, 0.0, 0.0, 6);
+        let mut plain = Analyzer::new(Settings::default());
+        let mut shown = Analyzer::new(Settings::default()).with_separated_view();
+        for len in [65_536usize, 120_000] {
+            let (t0, s0) = (plain.transforms(), shown.transforms());
+            let want = plain.analyze(Window::new(&x[..len], FS, SHAFT_HZ, b));
+            let mut got = shown.analyze(Window::new(&x[..len], FS, SHAFT_HZ, b));
+            println!(
+                "{len} samples: {} transforms, {} with the separated view",
+                plain.transforms() - t0,
+                shown.transforms() - s0
+            );
+            let view = got.separated.take().expect("the separated view");
+            assert!(want.separated.is_none());
+            assert_eq!(
+                serde_json::to_string(&got).unwrap(),
+                serde_json::to_string(&want).unwrap()
+            );
+            // The impacts are random, not discrete: the residual still shows them.
+            assert_eq!(view.verdict.class, FaultClass::OuterRace, "{len}");
+        }
+    }
+
     #[test]
     fn a_reused_kurtogram_gives_the_same_report_and_one_of_another_rate_is_not_reused() {
         let cat = Catalogue::builtin();

@@ -854,11 +854,29 @@ fn viewer_shows_alarms_assets_spectra_and_waveform_in_chromium() {
         (set_hz.as_f64().unwrap() - hz).abs() <= 1.01 * peak["bin"].as_f64().unwrap(),
         "the set is on the clicked peak {peak}: {set_hz} ({set})"
     );
+    // How many harmonics fit depends on which line was the largest (2xBSF or its second
+    // harmonic, as the defect grows) against the chart's range: at least two, each within
+    // the range, H1 first.
+    let x_max = b
+        .eval(s, "rotorwatch.charts.env.u.scales.x.max")
+        .as_f64()
+        .unwrap();
+    let labels: Vec<u32> = set[1]
+        .as_array()
+        .map(|l| {
+            l.iter()
+                .filter_map(|t| t.as_str()?.strip_prefix('H')?.parse().ok())
+                .collect()
+        })
+        .unwrap_or_default();
+    let set_hz = set_hz.as_f64().unwrap();
     assert!(
-        set[1]
-            .as_array()
-            .is_some_and(|l| l.len() >= 3 && l[0] == "H1"),
-        "the set's cursors are labelled H1, H2, …: {set}"
+        labels.len() >= 2
+            && labels[0] == 1
+            && labels
+                .iter()
+                .all(|&n| f64::from(n) * set_hz <= x_max * 1.001),
+        "the set's cursors are labelled H1, H2, … within the chart's {x_max} Hz: {set}"
     );
     for id in ["raw", "env"] {
         let px = colour_pixels(&mut b, s, id, json!({"set": "#d0368a"}), 12);

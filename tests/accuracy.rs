@@ -24,7 +24,7 @@ mod common;
 #[path = "common/records.rs"]
 mod records;
 use common::data;
-use records::{analyse, cwru_channel, manifest, num, truth};
+use records::{analyse, cwru_channel, manifest, num, truth, upsample_by_two};
 
 #[derive(Default)]
 struct Tally {
@@ -324,36 +324,6 @@ fn at_other_sample_rates_no_record_changes_to_another_defect_class() {
             same[1]
         );
     }
-}
-
-/// `x` at twice its rate: zero-stuffed, low-passed by `h` (gain 2, delay compensated),
-/// plus a white Gaussian floor 80 dB under its RMS (a fixed generator seeded by `seed`).
-fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
-    let mid = h.len() / 2;
-    let n = 2 * x.len();
-    let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-    let sigma = 1e-4 * rms;
-    let mut rng = rotorwatch::rng::Rng::new(seed);
-    (0..n)
-        .map(|j| {
-            // Output j sums h[k]·s[j + mid − k] over the stuffed input s, whose odd
-            // samples are zero: only the k of j + mid's parity contribute.
-            let mut acc = 0.0f64;
-            let mut k = (j + mid) % 2;
-            while k < h.len() {
-                let t = j + mid;
-                if t >= k {
-                    let i = t - k;
-                    if i.is_multiple_of(2) && i / 2 < x.len() {
-                        acc += f64::from(h[k]) * f64::from(x[i / 2]);
-                    }
-                }
-                k += 2;
-            }
-            let g = rng.normal();
-            (2.0 * acc + sigma * g) as f32
-        })
-        .collect()
 }
 
 #[test]

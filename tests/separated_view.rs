@@ -16,33 +16,7 @@ mod common;
 #[allow(dead_code)]
 mod records;
 use common::data;
-use records::{manifest, num};
-
-/// As in `tests/accuracy.rs`: zero-stuffed, low-passed, a floor 80 dB under the RMS.
-fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
-    let mid = h.len() / 2;
-    let n = 2 * x.len();
-    let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-    let sigma = 1e-4 * rms;
-    let mut rng = rotorwatch::rng::Rng::new(seed);
-    (0..n)
-        .map(|j| {
-            let mut acc = 0.0f64;
-            let mut k = (j + mid) % 2;
-            while k < h.len() {
-                let t = j + mid;
-                if t >= k {
-                    let i = t - k;
-                    if i.is_multiple_of(2) && i / 2 < x.len() {
-                        acc += f64::from(h[k]) * f64::from(x[i / 2]);
-                    }
-                }
-                k += 2;
-            }
-            (2.0 * acc + sigma * rng.normal()) as f32
-        })
-        .collect()
-}
+use records::{manifest, num, upsample_by_two};
 
 fn line(out: &mut impl Write, set: &str, name: &str, truth: &str, r: &Report) {
     let mut v = serde_json::to_value(r).unwrap();

@@ -799,16 +799,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             })
             .collect();
         let _ = writeln!(s, "peaks     {}", peaks.join(", "));
-        let _ = writeln!(
-            s,
-            "classes   {}",
-            b.classes
-                .iter()
-                .filter(|c| c.class != FaultClass::Cage)
-                .map(|c| format!("{} {:.1}", c.class, c.score))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        let _ = writeln!(s, "classes   {}", class_scores(&b.classes));
     }
     for (i, b) in r.bands.iter().enumerate() {
         if Some(i) == r.chosen {
@@ -822,12 +813,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
             band.hi_hz,
             b.role,
             band.kurtosis,
-            b.classes
-                .iter()
-                .filter(|c| c.class != FaultClass::Cage)
-                .map(|c| format!("{} {:.1}", c.class, c.score))
-                .collect::<Vec<_>>()
-                .join(", "),
+            class_scores(&b.classes),
             b.top_peaks
                 .iter()
                 .take(5)
@@ -869,12 +855,7 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
                 band.hi_hz,
                 b.role,
                 band.kurtosis,
-                b.classes
-                    .iter()
-                    .filter(|c| c.class != FaultClass::Cage)
-                    .map(|c| format!("{} {:.1}", c.class, c.score))
-                    .collect::<Vec<_>>()
-                    .join(", "),
+                class_scores(&b.classes),
                 if lines.is_empty() {
                     "none significant".to_string()
                 } else {
@@ -889,4 +870,14 @@ pub fn report_text(p: &Prepared, r: &Report) -> String {
         let _ = writeln!(s, "          - {e}");
     }
     s
+}
+
+/// The class scores of one envelope spectrum, cage excluded: `outer race 12.3, …`.
+fn class_scores(classes: &[crate::diagnosis::ClassEvidence]) -> String {
+    classes
+        .iter()
+        .filter(|c| c.class != FaultClass::Cage)
+        .map(|c| format!("{} {:.1}", c.class, c.score))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -1,7 +1,7 @@
 //! What the tests on the real recordings share: the data sets' `manifest.csv` rows, the
-//! truth they name, and the analysis of one record as the harness performs it. Included
-//! with `#[path]` by the test files that read the manifests (not by every user of
-//! `common`, which would then carry these unused).
+//! truth they name, the analysis of one record as the harness performs it, and a record
+//! at twice its rate. Included with `#[path]` by the test files that read the manifests
+//! (not by every user of `common`, which would then carry these unused).
 
 use rotorwatch::bearing::Catalogue;
 use rotorwatch::diagnosis::{Analyzer, FaultClass, Report, Window};
@@ -95,4 +95,36 @@ pub fn analyse(
     };
     let cat = Catalogue::builtin();
     analyzer.analyze(Window::new(&x, fs, rpm / 60.0, cat.get(bearing).unwrap()))
+}
+
+/// `x` at twice its rate: zero-stuffed, low-passed by `h` (gain 2, delay compensated),
+/// plus a white Gaussian floor 80 dB under its RMS (a fixed generator seeded by `seed`).
+// Used by the tests at other sample rates only (accuracy, separated view).
+#[allow(dead_code)]
+pub fn upsample_by_two(x: &[f32], h: &[f32], seed: u64) -> Vec<f32> {
+    let mid = h.len() / 2;
+    let n = 2 * x.len();
+    let rms = (x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+    let sigma = 1e-4 * rms;
+    let mut rng = rotorwatch::rng::Rng::new(seed);
+    (0..n)
+        .map(|j| {
+            // Output j sums h[k]·s[j + mid − k] over the stuffed input s, whose odd
+            // samples are zero: only the k of j + mid's parity contribute.
+            let mut acc = 0.0f64;
+            let mut k = (j + mid) % 2;
+            while k < h.len() {
+                let t = j + mid;
+                if t >= k {
+                    let i = t - k;
+                    if i.is_multiple_of(2) && i / 2 < x.len() {
+                        acc += f64::from(h[k]) * f64::from(x[i / 2]);
+                    }
+                }
+                k += 2;
+            }
+            let g = rng.normal();
+            (2.0 * acc + sigma * g) as f32
+        })
+        .collect()
 }

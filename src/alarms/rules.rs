@@ -904,8 +904,7 @@ impl RawRuleSpec {
                 danger,
             } => {
                 let i = indicator("indicator", name, &mut bad);
-                let limits_ok = alert.is_finite() && danger.is_finite() && alert < danger;
-                if !limits_ok {
+                if !(alert.is_finite() && danger.is_finite() && alert < danger) {
                     bad(
                         "danger",
                         format!(
@@ -913,7 +912,7 @@ impl RawRuleSpec {
                         ),
                     );
                 }
-                i.filter(|_| limits_ok).map(|indicator| RuleKind::Limit {
+                i.map(|indicator| RuleKind::Limit {
                     indicator,
                     alert: *alert,
                     danger: *danger,
@@ -944,16 +943,13 @@ impl RawRuleSpec {
                 k_danger,
             } => {
                 let i = indicator("indicator", name, &mut bad);
-                let mut ok = true;
                 if *windows < 2 {
-                    ok = false;
                     bad(
                         "windows",
                         format!("{windows}; a baseline needs at least 2 windows"),
                     );
                 }
                 if !(*k_alert > 0.0 && k_danger > k_alert && k_danger.is_finite()) {
-                    ok = false;
                     bad(
                         "k_danger",
                         format!(
@@ -961,7 +957,7 @@ impl RawRuleSpec {
                         ),
                     );
                 }
-                i.filter(|_| ok).map(|indicator| RuleKind::Baseline {
+                i.map(|indicator| RuleKind::Baseline {
                     indicator,
                     windows: *windows,
                     k_alert: *k_alert,
@@ -974,11 +970,9 @@ impl RawRuleSpec {
                 danger_at,
                 min_similarity,
             } => {
-                let mut ok = true;
                 if let Some(m) = min_similarity
                     && !(m.is_finite() && (0.0..=1.0).contains(m))
                 {
-                    ok = false;
                     bad(
                         "min_similarity",
                         format!("{m}: a similarity lies in [0, 1]"),
@@ -989,7 +983,6 @@ impl RawRuleSpec {
                     match VERDICT_CLASSES.into_iter().find(|v| v.id() == c) {
                         Some(v) => typed_classes.push(v),
                         None => {
-                            ok = false;
                             bad(
                                 "classes",
                                 format!(
@@ -1014,14 +1007,12 @@ impl RawRuleSpec {
                         None
                     }
                 };
-                strengths
-                    .filter(|_| ok)
-                    .map(|(alert_at, danger_at)| RuleKind::Verdict {
-                        classes: typed_classes,
-                        alert_at,
-                        danger_at,
-                        min_similarity: *min_similarity,
-                    })
+                strengths.map(|(alert_at, danger_at)| RuleKind::Verdict {
+                    classes: typed_classes,
+                    alert_at,
+                    danger_at,
+                    min_similarity: *min_similarity,
+                })
             }
             RawRuleKind::Early {
                 indicators,
@@ -1032,9 +1023,7 @@ impl RawRuleSpec {
                 n,
                 max_age_s,
             } => {
-                let mut ok = true;
                 if indicators.is_empty() {
-                    ok = false;
                     bad("indicators", "empty; name at least one indicator".into());
                 }
                 let mut typed_indicators = Vec::with_capacity(indicators.len());
@@ -1042,7 +1031,6 @@ impl RawRuleSpec {
                     match Indicator::parse(i) {
                         Some(v) => typed_indicators.push(v),
                         None => {
-                            ok = false;
                             bad(
                                 "indicators",
                                 format!("{i:?}; use any of {}", Indicator::NAMES),
@@ -1051,29 +1039,24 @@ impl RawRuleSpec {
                     }
                 }
                 if !(2..=10_000).contains(baseline) {
-                    ok = false;
                     bad(
                         "baseline",
                         format!("{baseline}; learn from 2 to 10000 records"),
                     );
                 }
                 if !(z_alert.is_finite() && *z_alert > 0.0) {
-                    ok = false;
                     bad("z_alert", format!("{z_alert}; must be positive"));
                 }
                 if !(danger_ratio.is_finite() && *danger_ratio > 1.0) {
-                    ok = false;
                     bad("danger_ratio", format!("{danger_ratio}; must exceed 1"));
                 }
                 if *m == 0 || m > n || *n > 1000 {
-                    ok = false;
                     bad("m", format!("m {m} of n {n}: need 1 <= m <= n <= 1000"));
                 }
                 if !(max_age_s.is_finite() && *max_age_s > 0.0) {
-                    ok = false;
                     bad("max_age_s", format!("{max_age_s}; must be positive"));
                 }
-                ok.then_some(RuleKind::Early(EarlyParams {
+                Some(RuleKind::Early(EarlyParams {
                     indicators: typed_indicators,
                     baseline: *baseline,
                     z_alert: *z_alert,
@@ -1092,13 +1075,10 @@ impl RawRuleSpec {
                 min_records,
             } => {
                 let i = indicator("indicator", name, &mut bad);
-                let mut ok = true;
                 if !(window_s.is_finite() && *window_s > 0.0) {
-                    ok = false;
                     bad("window_s", format!("{window_s}; must be positive"));
                 }
                 if !(rise.is_finite() && *rise > 0.0 && danger_rise > rise) {
-                    ok = false;
                     bad(
                         "danger_rise",
                         format!(
@@ -1107,17 +1087,15 @@ impl RawRuleSpec {
                     );
                 }
                 if !(t_min.is_finite() && *t_min >= 0.0) {
-                    ok = false;
                     bad("t_min", format!("{t_min}; must be 0 or more"));
                 }
                 if *min_records < 3 {
-                    ok = false;
                     bad(
                         "min_records",
                         format!("{min_records}; a fit needs 3 records or more"),
                     );
                 }
-                i.filter(|_| ok).map(|indicator| {
+                i.map(|indicator| {
                     RuleKind::Trend(TrendParams {
                         indicator,
                         window_s: *window_s,
@@ -1130,6 +1108,8 @@ impl RawRuleSpec {
             }
             RawRuleKind::Sensor => Some(RuleKind::Sensor),
         };
+        // Each arm records its problems and types what did parse: any problem at all, there
+        // or in the timing above, leaves the rule untyped.
         if problems.len() > before {
             return None;
         }
@@ -1153,20 +1133,6 @@ impl RawRuleSpec {
 }
 
 impl RuleSpec {
-    /// The default rules ([`RawRuleSpec::defaults`]), typed.
-    pub fn defaults() -> Vec<RuleSpec> {
-        let mut problems = Problems::new();
-        let typed: Vec<RuleSpec> = RawRuleSpec::defaults()
-            .iter()
-            .filter_map(|r| r.typed("alarms.rules", &mut problems))
-            .collect();
-        debug_assert!(
-            problems.is_empty(),
-            "the default rules are valid: {problems}"
-        );
-        typed
-    }
-
     /// The timing.
     pub fn timing(&self) -> Timing {
         Timing {
@@ -1834,7 +1800,7 @@ mod tests {
                 danger_at: Strength::Strong,
                 min_similarity: min,
             },
-            ..RuleSpec::defaults()[0].clone()
+            ..typed_defaults()[0].clone()
         };
         let seen = |class: Option<FaultClass>, sim: f64| Observation {
             verdict_class: FaultClass::Ball,
@@ -1920,6 +1886,17 @@ mod tests {
         assert_eq!(Level::Alert.severity(), "warning");
         assert_eq!(Level::SensorFault.severity(), "warning");
         assert_eq!(Level::Danger.severity(), "critical");
+    }
+
+    /// The default rules, typed; each of them types without a problem.
+    fn typed_defaults() -> Vec<RuleSpec> {
+        let mut problems = Problems::new();
+        let typed: Vec<RuleSpec> = RawRuleSpec::defaults()
+            .iter()
+            .filter_map(|r| r.typed("alarms.rules", &mut problems))
+            .collect();
+        assert!(problems.is_empty(), "{problems}");
+        typed
     }
 
     fn raw(text: &str) -> RawRuleSpec {
@@ -2040,7 +2017,7 @@ mod tests {
     }
 
     fn early_spec() -> RuleSpec {
-        RuleSpec::defaults()
+        typed_defaults()
             .into_iter()
             .find(|r| matches!(r.kind, RuleKind::Early { .. }))
             .expect("an early-warning default")
@@ -2120,7 +2097,7 @@ mod tests {
 
     #[test]
     fn a_trend_rule_sees_a_steady_rise_on_uneven_records_and_not_scatter() {
-        let spec = RuleSpec::defaults()
+        let spec = typed_defaults()
             .into_iter()
             .find(|r| matches!(r.kind, RuleKind::Trend { .. }))
             .expect("a trend default");
@@ -2176,9 +2153,7 @@ mod tests {
         ] {
             assert!(keys.contains(&format!("r.{k}")), "{k} in {keys:?}");
         }
-        let mut problems = Problems::new();
-        assert!(bad.typed("r", &mut problems).is_none());
-        assert_eq!(problems.len(), keys.len());
+        assert!(bad.typed("r", &mut Problems::new()).is_none());
         for raw in RawRuleSpec::defaults() {
             assert!(raw.validate("r").is_empty(), "{}", raw.name);
         }

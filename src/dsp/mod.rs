@@ -1,8 +1,8 @@
 //! Signal processing for vibration analysis: planned FFTs with reused scratch, the
 //! amplitude-corrected Hann spectrum, the analytic signal, cepstrum pre-whitening,
-//! discrete/random separation, the squared envelope spectrum of a band, the fast kurtogram, time-domain statistics, peak
-//! search with interpolation, integration to velocity, and anti-alias decimation and
-//! resampling.
+//! discrete/random separation, the squared envelope spectrum of a band, the fast
+//! kurtogram, time-domain statistics, peak search with interpolation, integration to
+//! velocity, and anti-alias decimation and resampling.
 //!
 //! Core module: pure and synchronous; depends on rustfft, realfft and bytemuck (to view
 //! a real block as complex pairs without `unsafe`) only. Samples are `f32` (what sensors

@@ -71,16 +71,25 @@ fn indented(p: &Problems) -> String {
         .join("\n  ")
 }
 
-/// The parameter problems of one entry, each path under `entry` (`paper at 600 r/min`
-/// gives `paper at 600 r/min: defect.width`).
-fn entry_problems(entry: &str, e: ParamsError, into: &mut Problems) {
+/// The problems of an entry's parameters, each at its parameter path (`sim.dt`); a
+/// problem of no single parameter has an empty path.
+fn param_problems(e: ParamsError) -> Problems {
     match e {
-        ParamsError::Invalid(list) => {
-            for p in list.into_vec() {
-                into.push(format!("{entry}: {}", p.path), p.message);
-            }
+        ParamsError::Invalid(list) => list,
+        other => {
+            let mut p = Problems::new();
+            p.push("", other.to_string());
+            p
         }
-        other => into.push(entry, other.to_string()),
+    }
+}
+
+/// A parameter path under the entry it belongs to: `paper at 600 r/min, …: sim.dt`.
+fn under_entry(entry: &str, path: &str) -> String {
+    if path.is_empty() {
+        entry.to_string()
+    } else {
+        format!("{entry}: {path}")
     }
 }
 
@@ -254,8 +263,11 @@ pub fn simulate_record(
         seed,
     };
     let params = entry_params(&base, spec, catalogue, bearing, &job).map_err(|e| {
+        let entry = job.describe(&[bearing.to_string()]);
         let mut p = Problems::new();
-        entry_problems(&job.describe(&[bearing.to_string()]), e, &mut p);
+        for found in param_problems(e).into_vec() {
+            p.push(under_entry(&entry, &found.path), found.message);
+        }
         BuildError::Invalid(p)
     })?;
     let entry = || job.describe(&[bearing.to_string()]);
@@ -396,12 +408,10 @@ pub fn build(
         match entry_params(&base, spec, req.catalogue, &req.bearings[j.bearing], j) {
             Ok(p) => params[i] = Some(p),
             Err(e) => {
-                let mut found = Problems::new();
-                entry_problems("", e, &mut found);
                 let entry = j.describe(req.bearings);
-                for p in found.into_vec() {
+                for p in param_problems(e).into_vec() {
                     if seen.insert((p.path.clone(), p.message.clone())) {
-                        problems.push(format!("{entry}{}", p.path), p.message);
+                        problems.push(under_entry(&entry, &p.path), p.message);
                     }
                 }
             }
